@@ -1,0 +1,4 @@
+//! Diagnostics that only read the state: voxel porosity (SPEC §10.1) and tablet dimensions.
+
+pub mod height;
+pub mod porosity;

@@ -1,0 +1,350 @@
+//! Voxel porosity (article Eq. 13, SPEC §10.1): the fraction of voxel centres of a region
+//! that lie inside no sphere.
+//!
+//! Rows of voxels along x are filled analytically: for a row at (y, z) each sphere covers
+//! the chord x ∈ [xc − w, xc + w], w = sqrt(r² − dy² − dz²), so a row costs one bit-range
+//! fill per sphere crossing it rather than one test per voxel and sphere.
+
+use glam::{DVec2, DVec3};
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Default voxel edge (m): SPEC §10.1.
+pub const DEFAULT_VOXEL_M: f64 = 2e-6;
+
+/// A region in which porosity is measured.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum Region {
+    /// Upright cylinder: axis through `center_xy`, from `z0_m` to `z1_m`.
+    Cylinder {
+        center_xy: DVec2,
+        radius_m: f64,
+        z0_m: f64,
+        z1_m: f64,
+    },
+    /// Axis-aligned box.
+    Box { min: DVec3, max: DVec3 },
+}
+
+impl Region {
+    fn bounds(&self) -> (DVec3, DVec3) {
+        match *self {
+            Region::Cylinder {
+                center_xy,
+                radius_m,
+                z0_m,
+                z1_m,
+            } => (
+                DVec3::new(center_xy.x - radius_m, center_xy.y - radius_m, z0_m),
+                DVec3::new(center_xy.x + radius_m, center_xy.y + radius_m, z1_m),
+            ),
+            Region::Box { min, max } => (min, max),
+        }
+    }
+
+    /// x-interval of the region on the row at (y, z), if any.
+    fn row_span(&self, y: f64, z: f64) -> Option<(f64, f64)> {
+        match *self {
+            Region::Cylinder {
+                center_xy,
+                radius_m,
+                z0_m,
+                z1_m,
+            } => {
+                let dy = y - center_xy.y;
+                let h2 = radius_m * radius_m - dy * dy;
+                (z >= z0_m && z <= z1_m && h2 >= 0.0).then(|| {
+                    let h = h2.sqrt();
+                    (center_xy.x - h, center_xy.x + h)
+                })
+            }
+            Region::Box { min, max } => {
+                (y >= min.y && y <= max.y && z >= min.z && z <= max.z).then_some((min.x, max.x))
+            }
+        }
+    }
+
+    /// Exact volume of the region (m³).
+    pub fn volume_m3(&self) -> f64 {
+        match *self {
+            Region::Cylinder {
+                radius_m,
+                z0_m,
+                z1_m,
+                ..
+            } => std::f64::consts::PI * radius_m * radius_m * (z1_m - z0_m),
+            Region::Box { min, max } => {
+                let e = max - min;
+                e.x * e.y * e.z
+            }
+        }
+    }
+}
+
+/// Result of a voxel count.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Porosity {
+    pub porosity: f64,
+    pub voxels: u64,
+    pub void_voxels: u64,
+    pub voxel_m: f64,
+}
+
+/// Porosity of `region` for spheres at `pos` with radii `radius`, voxel edge `voxel_m`.
+pub fn voxel_porosity(pos: &[DVec3], radius: &[f64], region: &Region, voxel_m: f64) -> Porosity {
+    let h = voxel_m;
+    let (lo, hi) = region.bounds();
+    let n = |a: f64, b: f64| (((b - a) / h).ceil() as usize).max(1);
+    let (nx, ny, nz) = (n(lo.x, hi.x), n(lo.y, hi.y), n(lo.z, hi.z));
+
+    // Spheres touching the region's box, binned on (y, z) by the cells their extent covers.
+    let candidates: Vec<usize> = (0..pos.len())
+        .filter(|&i| {
+            let (p, r) = (pos[i], radius[i]);
+            p.x + r >= lo.x
+                && p.x - r <= hi.x
+                && p.y + r >= lo.y
+                && p.y - r <= hi.y
+                && p.z + r >= lo.z
+                && p.z - r <= hi.z
+        })
+        .collect();
+    let mean_r = if candidates.is_empty() {
+        h
+    } else {
+        candidates.iter().map(|&i| radius[i]).sum::<f64>() / candidates.len() as f64
+    };
+    let bin = mean_r.max(h);
+    let nby = ((hi.y - lo.y) / bin).floor() as usize + 1;
+    let nbz = ((hi.z - lo.z) / bin).floor() as usize + 1;
+    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); nby * nbz];
+    let cell =
+        |v: f64, o: f64, nmax: usize| (((v - o) / bin).floor().max(0.0) as usize).min(nmax - 1);
+    for &i in &candidates {
+        let (p, r) = (pos[i], radius[i]);
+        for bz in cell(p.z - r, lo.z, nbz)..=cell(p.z + r, lo.z, nbz) {
+            for by in cell(p.y - r, lo.y, nby)..=cell(p.y + r, lo.y, nby) {
+                bins[by + nby * bz].push(i as u32);
+            }
+        }
+    }
+
+    let words = nx.div_ceil(64);
+    let index_of = |x: f64| (x - lo.x) / h - 0.5; // voxel i has its centre at lo.x + (i + ½)h
+    let (total, void): (u64, u64) = (0..nz)
+        .into_par_iter()
+        .map(|k| {
+            let z = lo.z + (k as f64 + 0.5) * h;
+            let mut bits = vec![0u64; words];
+            let (mut total, mut void) = (0u64, 0u64);
+            for j in 0..ny {
+                let y = lo.y + (j as f64 + 0.5) * h;
+                let Some((x0, x1)) = region.row_span(y, z) else {
+                    continue;
+                };
+                let i_lo = index_of(x0).ceil().max(0.0) as i64;
+                let i_hi = (index_of(x1).floor() as i64).min(nx as i64 - 1);
+                if i_hi < i_lo {
+                    continue;
+                }
+                let (i_lo, i_hi) = (i_lo as usize, i_hi as usize);
+                bits.iter_mut().for_each(|w| *w = 0);
+                let b = cell(y, lo.y, nby) + nby * cell(z, lo.z, nbz);
+                for &s in &bins[b] {
+                    let s = s as usize;
+                    let (p, r) = (pos[s], radius[s]);
+                    let (dy, dz) = (y - p.y, z - p.z);
+                    let w2 = r * r - dy * dy - dz * dz;
+                    if w2 <= 0.0 {
+                        continue;
+                    }
+                    let w = w2.sqrt();
+                    let a = (index_of(p.x - w).ceil().max(0.0) as usize).max(i_lo);
+                    let e = index_of(p.x + w).floor();
+                    if e < 0.0 {
+                        continue;
+                    }
+                    let e = (e as usize).min(i_hi);
+                    if a <= e {
+                        set_bits(&mut bits, a, e);
+                    }
+                }
+                let n = (i_hi - i_lo + 1) as u64;
+                total += n;
+                void += n - count_bits(&bits, i_lo, i_hi);
+            }
+            (total, void)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    Porosity {
+        porosity: if total > 0 {
+            void as f64 / total as f64
+        } else {
+            0.0
+        },
+        voxels: total,
+        void_voxels: void,
+        voxel_m: h,
+    }
+}
+
+/// Sets bits a..=b.
+fn set_bits(bits: &mut [u64], a: usize, b: usize) {
+    let (wa, wb) = (a / 64, b / 64);
+    let mask_from = |i: usize| !0u64 << (i % 64);
+    let mask_to = |i: usize| !0u64 >> (63 - i % 64);
+    if wa == wb {
+        bits[wa] |= mask_from(a) & mask_to(b);
+    } else {
+        bits[wa] |= mask_from(a);
+        for w in &mut bits[wa + 1..wb] {
+            *w = !0;
+        }
+        bits[wb] |= mask_to(b);
+    }
+}
+
+/// Counts set bits in a..=b.
+fn count_bits(bits: &[u64], a: usize, b: usize) -> u64 {
+    let (wa, wb) = (a / 64, b / 64);
+    let mask_from = |i: usize| !0u64 << (i % 64);
+    let mask_to = |i: usize| !0u64 >> (63 - i % 64);
+    if wa == wb {
+        return (bits[wa] & mask_from(a) & mask_to(b)).count_ones() as u64;
+    }
+    let mut c = (bits[wa] & mask_from(a)).count_ones() as u64;
+    for w in &bits[wa + 1..wb] {
+        c += w.count_ones() as u64;
+    }
+    c + (bits[wb] & mask_to(b)).count_ones() as u64
+}
+
+/// Volume of the lens shared by two spheres of radii `r1`, `r2` at centre distance `d` (m³).
+pub fn lens_volume(r1: f64, r2: f64, d: f64) -> f64 {
+    if d >= r1 + r2 {
+        return 0.0;
+    }
+    if d <= (r1 - r2).abs() {
+        let r = r1.min(r2);
+        return 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+    }
+    std::f64::consts::PI
+        * (r1 + r2 - d).powi(2)
+        * (d * d + 2.0 * d * r2 - 3.0 * r2 * r2 + 2.0 * d * r1 + 6.0 * r1 * r2 - 3.0 * r1 * r1)
+        / (12.0 * d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use std::f64::consts::PI;
+
+    fn sphere_volume(r: f64) -> f64 {
+        4.0 / 3.0 * PI * r.powi(3)
+    }
+
+    #[test]
+    fn bit_ranges() {
+        let mut b = vec![0u64; 3];
+        set_bits(&mut b, 3, 130);
+        assert_eq!(count_bits(&b, 0, 191), 128);
+        assert_eq!(count_bits(&b, 60, 70), 11);
+        set_bits(&mut b, 150, 150);
+        assert_eq!(count_bits(&b, 131, 191), 1);
+    }
+
+    #[test]
+    fn lens_volume_limits() {
+        assert_eq!(lens_volume(1.0, 1.0, 2.0), 0.0);
+        assert!((lens_volume(1.0, 0.5, 0.2) - sphere_volume(0.5)).abs() < 1e-15);
+        // Equal spheres: V = π(4r + d)(2r − d)²/12.
+        let (r, d) = (1.0, 1.2);
+        assert!(
+            (lens_volume(r, r, d) - PI * (4.0 * r + d) * (2.0 * r - d).powi(2) / 12.0).abs()
+                < 1e-14
+        );
+    }
+
+    /// Random non-overlapping spheres of tablet-like radii well inside the region.
+    fn separated_spheres(n: usize, lo: DVec3, hi: DVec3, seed: u64) -> (Vec<DVec3>, Vec<f64>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (mut pos, mut rad) = (Vec::<DVec3>::new(), Vec::<f64>::new());
+        while pos.len() < n {
+            let r = rng.random_range(20e-6..60e-6);
+            let p = DVec3::new(
+                rng.random_range(lo.x + r..hi.x - r),
+                rng.random_range(lo.y + r..hi.y - r),
+                rng.random_range(lo.z + r..hi.z - r),
+            );
+            if pos.iter().zip(&rad).all(|(q, s)| (*q - p).length() > r + s) {
+                pos.push(p);
+                rad.push(r);
+            }
+        }
+        (pos, rad)
+    }
+
+    #[test]
+    fn box_porosity_converges_for_separated_spheres() {
+        let (lo, hi) = (DVec3::ZERO, DVec3::new(400e-6, 300e-6, 350e-6));
+        let (pos, rad) = separated_spheres(60, lo, hi, 3);
+        let region = Region::Box { min: lo, max: hi };
+        let exact = 1.0 - rad.iter().map(|&r| sphere_volume(r)).sum::<f64>() / region.volume_m3();
+        let mut errors = vec![];
+        for h in [8e-6, 4e-6, DEFAULT_VOXEL_M, 1e-6] {
+            let p = voxel_porosity(&pos, &rad, &region, h);
+            errors.push((p.porosity - exact).abs());
+        }
+        // < 0.5 percentage points at the default voxel, and shrinking with the voxel.
+        assert!(errors[2] < 0.005, "{errors:?}");
+        assert!(errors[3] < errors[0], "{errors:?}");
+    }
+
+    #[test]
+    fn cylinder_porosity_of_an_overlapping_pair_uses_the_lens() {
+        let (r1, r2, d) = (80e-6, 60e-6, 100e-6);
+        let pos = vec![
+            DVec3::new(-40e-6, 0.0, 150e-6),
+            DVec3::new(60e-6, 0.0, 150e-6),
+        ];
+        let rad = vec![r1, r2];
+        assert!(((pos[1] - pos[0]).length() - d).abs() < 1e-18);
+        let region = Region::Cylinder {
+            center_xy: DVec2::ZERO,
+            radius_m: 200e-6,
+            z0_m: 0.0,
+            z1_m: 300e-6,
+        };
+        let solid = sphere_volume(r1) + sphere_volume(r2) - lens_volume(r1, r2, d);
+        let exact = 1.0 - solid / region.volume_m3();
+        let p = voxel_porosity(&pos, &rad, &region, DEFAULT_VOXEL_M);
+        assert!(
+            (p.porosity - exact).abs() < 0.005,
+            "{} vs {exact}",
+            p.porosity
+        );
+        let fine = voxel_porosity(&pos, &rad, &region, 1e-6);
+        assert!(
+            (fine.porosity - exact).abs() < 0.001,
+            "{} vs {exact}",
+            fine.porosity
+        );
+        // Counting the lens twice would be visibly wrong at this resolution.
+        let doubled = 1.0 - (sphere_volume(r1) + sphere_volume(r2)) / region.volume_m3();
+        assert!((fine.porosity - doubled).abs() > 5.0 * (fine.porosity - exact).abs());
+    }
+
+    #[test]
+    fn empty_region_is_all_void_and_full_sphere_is_solid() {
+        let region = Region::Box {
+            min: DVec3::ZERO,
+            max: DVec3::splat(10e-6),
+        };
+        assert_eq!(voxel_porosity(&[], &[], &region, 1e-6).porosity, 1.0);
+        let p = voxel_porosity(&[DVec3::splat(5e-6)], &[1e-3], &region, 1e-6);
+        assert_eq!(p.porosity, 0.0);
+        assert_eq!(p.voxels, 1000);
+    }
+}

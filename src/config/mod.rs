@@ -1,0 +1,904 @@
+//! Run configuration: TOML types (unknown keys rejected), defaults from SPEC §2–7, and
+//! validation into a resolved [`Setup`] whose errors name the field, the value and what is
+//! allowed.
+
+pub mod presets;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::physics::contact::WallLaw;
+use crate::physics::geometry::ContactPoint;
+use crate::physics::params::{MaterialContact, PairTable};
+use crate::physics::timestep::{
+    check_time_step, critical_time_step, mass_scaling_for, StepCheck, DT_REFUSE_FRACTION,
+    DT_WARN_FRACTION,
+};
+use crate::protocol::sizes::{SizeDistributionKind, SizeModel};
+
+/// The quick-start configuration embedded in the binary (`tabletdem run` with no config).
+pub const QUICKSTART_TOML: &str = include_str!("../../configs/quickstart.toml");
+
+/// A whole run description, as read from TOML.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Run name, used for default output directories.
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// User-defined materials (presets PH101 and CCS need no entry).
+    #[serde(default)]
+    pub materials: Vec<MaterialSpec>,
+    pub formulation: FormulationSpec,
+    #[serde(default)]
+    pub die: DieSpec,
+    #[serde(default)]
+    pub contact: ContactSpec,
+    #[serde(default)]
+    pub sizes: SizeSpec,
+    #[serde(default)]
+    pub packing: PackingSpec,
+    pub compaction: CompactionSpec,
+    #[serde(default)]
+    pub numerics: NumericsSpec,
+}
+
+fn default_name() -> String {
+    "tablet".into()
+}
+
+/// A material: a preset (`preset = "PH101"`) with optional overrides, or every field given.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialSpec {
+    pub name: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d10_um: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d50_um: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d90_um: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub density_kg_per_m3: Option<f64>,
+    /// Maximum absorption ratio Qmax (g/g).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_max: Option<f64>,
+    /// Water diffusion coefficient D (µm²/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diffusion_um2_per_s: Option<f64>,
+    /// Contact friction angle (rad), the article's angle of repose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction_angle_rad: Option<f64>,
+    /// Per-material overrides of the `[contact]` parameters.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact: Option<ContactOverride>,
+}
+
+/// Per-material contact overrides; unset fields take the `[contact]` value.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct ContactOverride {
+    pub k1_n_per_m: Option<f64>,
+    pub kp_n_per_m: Option<f64>,
+    pub kc_over_k1: Option<f64>,
+    pub phi_f: Option<f64>,
+    pub ks_over_k1: Option<f64>,
+    pub damping_ratio: Option<f64>,
+    pub g0_ns_per_m: Option<f64>,
+}
+
+/// The blend: number counts per component, or mass fractions with a total count.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FormulationSpec {
+    /// Total number of spheres when the components give mass fractions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub total_particles: Option<u64>,
+    pub components: Vec<ComponentSpec>,
+}
+
+/// One component of the blend.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ComponentSpec {
+    pub material: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub count: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_fraction: Option<f64>,
+}
+
+/// Die geometry (SPEC §2: the scaled DEM die, radius 1 mm, height 3 mm).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DieSpec {
+    pub radius_m: f64,
+    pub height_m: f64,
+}
+
+impl Default for DieSpec {
+    fn default() -> Self {
+        DieSpec {
+            radius_m: 1e-3,
+            height_m: 3e-3,
+        }
+    }
+}
+
+/// Contact parameters shared by all materials (SPEC §2, §4 and Table 5).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContactSpec {
+    pub k1_n_per_m: f64,
+    pub kp_n_per_m: f64,
+    pub kc_over_k1: f64,
+    pub phi_f: f64,
+    pub ks_over_k1: f64,
+    /// Normal damping ratio on the median pair of each material, giving G0.
+    pub damping_ratio: f64,
+    /// Explicit G0 (N·s/m), overriding `damping_ratio`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub g0_ns_per_m: Option<f64>,
+    /// Cundall local damping coefficient.
+    pub local_damping: f64,
+    pub wall_law: WallLaw,
+    pub contact_point: ContactPoint,
+    /// Friction angle of the walls (rad); default: the particle's own.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wall_friction_angle_rad: Option<f64>,
+}
+
+impl Default for ContactSpec {
+    fn default() -> Self {
+        ContactSpec {
+            k1_n_per_m: 10_000.0,
+            kp_n_per_m: 140_000.0,
+            kc_over_k1: 0.1,
+            phi_f: 0.999,
+            ks_over_k1: 0.2,
+            damping_ratio: 0.05,
+            g0_ns_per_m: None,
+            local_damping: 0.2,
+            wall_law: WallLaw::Elastic,
+            contact_point: ContactPoint::Radical,
+            wall_friction_angle_rad: None,
+        }
+    }
+}
+
+/// Particle-size options (SPEC §3).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SizeSpec {
+    pub distribution: SizeDistributionKind,
+    /// Lower bound of the tails / lognormal truncation, as a fraction of D10.
+    pub tail_min_over_d10: f64,
+    /// Upper bound of the tails / lognormal truncation, as a multiple of D90.
+    pub tail_max_over_d90: f64,
+}
+
+impl Default for SizeSpec {
+    fn default() -> Self {
+        SizeSpec {
+            distribution: SizeDistributionKind::TruncatedTable,
+            tail_min_over_d10: 0.5,
+            tail_max_over_d90: 1.5,
+        }
+    }
+}
+
+/// Loose packing (SPEC §6; method in docs/packing.md).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PackingSpec {
+    /// Import this packing CSV instead of generating one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file: Option<PathBuf>,
+    /// Solid fraction of the random sequential insertion before settling.
+    pub insertion_solid_fraction: f64,
+    /// Largest impact overlap while settling, as a fraction of the smallest radius
+    /// (sets the terminal fall speed).
+    pub impact_overlap_fraction: f64,
+    /// Static overlap at the bottom of the column under the raised settling gravity, as a
+    /// fraction of the smallest radius (sets that gravity).
+    pub weight_overlap_fraction: f64,
+    /// Local damping while settling.
+    pub settle_local_damping: f64,
+    /// Settling stops when the rms speed falls below this fraction of the terminal speed.
+    pub settle_speed_fraction: f64,
+    /// Give up (error) after this many settling steps.
+    pub max_settle_steps: u64,
+}
+
+impl Default for PackingSpec {
+    fn default() -> Self {
+        PackingSpec {
+            file: None,
+            insertion_solid_fraction: 0.3,
+            impact_overlap_fraction: 0.1,
+            weight_overlap_fraction: 0.005,
+            settle_local_damping: 0.5,
+            settle_speed_fraction: 0.01,
+            max_settle_steps: 200_000,
+        }
+    }
+}
+
+/// Punch speed profile (SPEC §7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SpeedProfile {
+    #[default]
+    Sinusoidal,
+    Constant,
+}
+
+/// Compaction protocol (SPEC §7).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CompactionSpec {
+    #[serde(default)]
+    pub profile: SpeedProfile,
+    #[serde(default = "default_speed")]
+    pub mean_speed_m_per_s: f64,
+    /// Upper-punch pressure at which the punch turns (MPa).
+    pub target_pressure_mpa: f64,
+    /// Shortest relaxation after the die is removed (s).
+    #[serde(default = "default_eject_min")]
+    pub ejection_min_time_s: f64,
+    /// Longest relaxation after the die is removed (s).
+    #[serde(default = "default_eject_max")]
+    pub ejection_max_time_s: f64,
+    /// Ejection ends once the rms particle speed is below this (m/s).
+    #[serde(default = "default_settle_speed")]
+    pub settled_rms_speed_m_per_s: f64,
+}
+
+fn default_speed() -> f64 {
+    0.026
+}
+fn default_eject_min() -> f64 {
+    1e-4
+}
+fn default_eject_max() -> f64 {
+    2e-3
+}
+fn default_settle_speed() -> f64 {
+    1e-3
+}
+
+/// Numerical settings (SPEC §5).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NumericsSpec {
+    pub dt_s: f64,
+    /// Mass scaling s: masses and inertias × s (SPEC §5).
+    pub mass_scaling: f64,
+    /// Time scaling S of the swelling clock (SPEC §5), recorded in outputs.
+    pub time_scaling: f64,
+    pub output_interval_s: f64,
+    pub seed: u64,
+    /// Verlet skin as a fraction of the smallest diameter.
+    pub skin_over_dmin: f64,
+    /// Voxel size of the porosity series (m).
+    pub porosity_voxel_m: f64,
+    pub gravity_m_per_s2: f64,
+}
+
+impl Default for NumericsSpec {
+    fn default() -> Self {
+        NumericsSpec {
+            dt_s: 1e-8,
+            mass_scaling: 1.0,
+            time_scaling: 1.0,
+            output_interval_s: 1e-5,
+            seed: 1,
+            skin_over_dmin: 0.25,
+            porosity_voxel_m: 2e-6,
+            gravity_m_per_s2: 9.81,
+        }
+    }
+}
+
+/// A material with every property resolved, in SI units.
+#[derive(Debug, Clone, Serialize)]
+pub struct Material {
+    pub name: String,
+    pub d10_m: f64,
+    pub d50_m: f64,
+    pub d90_m: f64,
+    pub density_kg_per_m3: f64,
+    pub q_max: f64,
+    pub diffusion_m2_per_s: f64,
+    pub contact: MaterialContact,
+    #[serde(skip)]
+    pub size: SizeModel,
+}
+
+impl Material {
+    /// Mass of a sphere of diameter `d_m` of this material (kg).
+    pub fn sphere_mass(&self, d_m: f64) -> f64 {
+        self.density_kg_per_m3 * std::f64::consts::PI / 6.0 * d_m.powi(3)
+    }
+}
+
+/// A validated configuration, ready to run.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    pub config: Config,
+    /// Materials in formulation order (material index = component index).
+    pub materials: Vec<Material>,
+    /// Number of spheres of each material.
+    pub counts: Vec<u64>,
+    pub pairs: PairTable,
+    /// Critical time step for the smallest sphere that can be drawn (s).
+    pub tc_s: f64,
+    pub dt_check: StepCheck,
+}
+
+impl Config {
+    /// Parses TOML text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Config> {
+        toml::from_str(text).map_err(|e| {
+            let location = e
+                .span()
+                .map(|s| {
+                    let before = &text[..s.start.min(text.len())];
+                    let line = before.matches('\n').count() + 1;
+                    let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                    format!(":{line}:{col}")
+                })
+                .unwrap_or_default();
+            Error::Parse {
+                path: origin.to_string(),
+                location,
+                message: e.message().replace('\n', " ").trim().to_string(),
+            }
+        })
+    }
+
+    /// Reads and parses a TOML file.
+    pub fn from_file(path: &Path) -> Result<Config> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io("read config", path, e))?;
+        Config::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The embedded quick-start configuration.
+    pub fn quickstart() -> Config {
+        Config::from_toml(QUICKSTART_TOML, "quickstart.toml").expect("embedded quickstart parses")
+    }
+
+    /// Checks every value and resolves materials, counts and pair parameters.
+    pub fn validate(&self) -> Result<Setup> {
+        let c = &self.contact;
+        positive("contact.k1_n_per_m", c.k1_n_per_m)?;
+        positive("contact.kp_n_per_m", c.kp_n_per_m)?;
+        if c.kp_n_per_m <= c.k1_n_per_m {
+            return Err(Error::invalid(
+                "contact.kp_n_per_m",
+                c.kp_n_per_m,
+                format!("must be greater than contact.k1_n_per_m = {}", c.k1_n_per_m),
+            ));
+        }
+        non_negative("contact.kc_over_k1", c.kc_over_k1)?;
+        in_range("contact.phi_f", c.phi_f, 0.0, 1.0)?;
+        non_negative("contact.ks_over_k1", c.ks_over_k1)?;
+        non_negative("contact.damping_ratio", c.damping_ratio)?;
+        if let Some(g) = c.g0_ns_per_m {
+            non_negative("contact.g0_ns_per_m", g)?;
+        }
+        in_range_open_top("contact.local_damping", c.local_damping, 0.0, 1.0)?;
+        if let Some(a) = c.wall_friction_angle_rad {
+            friction_angle("contact.wall_friction_angle_rad", a)?;
+        }
+
+        let d = &self.die;
+        positive("die.radius_m", d.radius_m)?;
+        positive("die.height_m", d.height_m)?;
+
+        let s = &self.sizes;
+        in_range_open("sizes.tail_min_over_d10", s.tail_min_over_d10, 0.0, 1.0)?;
+        if !(s.tail_max_over_d90.is_finite() && s.tail_max_over_d90 > 1.0) {
+            return Err(Error::invalid(
+                "sizes.tail_max_over_d90",
+                s.tail_max_over_d90,
+                "must be a finite number greater than 1",
+            ));
+        }
+
+        let p = &self.packing;
+        in_range_open(
+            "packing.insertion_solid_fraction",
+            p.insertion_solid_fraction,
+            0.0,
+            0.4,
+        )?;
+        in_range_open(
+            "packing.impact_overlap_fraction",
+            p.impact_overlap_fraction,
+            0.0,
+            0.5,
+        )?;
+        in_range_open(
+            "packing.weight_overlap_fraction",
+            p.weight_overlap_fraction,
+            0.0,
+            0.1,
+        )?;
+        in_range_open_top(
+            "packing.settle_local_damping",
+            p.settle_local_damping,
+            0.0,
+            1.0,
+        )?;
+        in_range_open(
+            "packing.settle_speed_fraction",
+            p.settle_speed_fraction,
+            0.0,
+            1.0,
+        )?;
+        if p.max_settle_steps == 0 {
+            return Err(Error::invalid(
+                "packing.max_settle_steps",
+                0,
+                "must be at least 1",
+            ));
+        }
+        if let Some(f) = &p.file {
+            if !f.is_file() {
+                return Err(Error::invalid(
+                    "packing.file",
+                    f.display(),
+                    "must name a readable packing CSV (id,x,y,z,r,material)",
+                ));
+            }
+        }
+
+        let k = &self.compaction;
+        positive("compaction.mean_speed_m_per_s", k.mean_speed_m_per_s)?;
+        positive("compaction.target_pressure_mpa", k.target_pressure_mpa)?;
+        non_negative("compaction.ejection_min_time_s", k.ejection_min_time_s)?;
+        if !(k.ejection_max_time_s.is_finite() && k.ejection_max_time_s >= k.ejection_min_time_s) {
+            return Err(Error::invalid(
+                "compaction.ejection_max_time_s",
+                k.ejection_max_time_s,
+                format!(
+                    "must be at least compaction.ejection_min_time_s = {}",
+                    k.ejection_min_time_s
+                ),
+            ));
+        }
+        positive(
+            "compaction.settled_rms_speed_m_per_s",
+            k.settled_rms_speed_m_per_s,
+        )?;
+
+        let n = &self.numerics;
+        positive("numerics.dt_s", n.dt_s)?;
+        positive("numerics.mass_scaling", n.mass_scaling)?;
+        positive("numerics.time_scaling", n.time_scaling)?;
+        if !(n.output_interval_s.is_finite() && n.output_interval_s >= n.dt_s) {
+            return Err(Error::invalid(
+                "numerics.output_interval_s",
+                n.output_interval_s,
+                format!("must be at least numerics.dt_s = {}", n.dt_s),
+            ));
+        }
+        in_range_open("numerics.skin_over_dmin", n.skin_over_dmin, 0.0, 2.0)?;
+        positive("numerics.porosity_voxel_m", n.porosity_voxel_m)?;
+        non_negative("numerics.gravity_m_per_s2", n.gravity_m_per_s2)?;
+
+        let (materials, counts) = self.resolve_formulation()?;
+        let contacts: Vec<MaterialContact> = materials.iter().map(|m| m.contact).collect();
+        let pairs = PairTable::new(&contacts, c.wall_friction_angle_rad);
+        let m_min = materials
+            .iter()
+            .map(|m| m.sphere_mass(m.size.d_min_m()))
+            .fold(f64::INFINITY, f64::min)
+            * n.mass_scaling;
+        let tc = critical_time_step(m_min, pairs.max_stiffness());
+        let dt_check = check_time_step(n.dt_s, tc);
+        if let StepCheck::Refuse { fraction } = dt_check {
+            return Err(Error::invalid(
+                "numerics.dt_s",
+                n.dt_s,
+                format!(
+                    "is {fraction:.2}·tc, above the stable {DT_REFUSE_FRACTION}·tc \
+                     (tc = π·sqrt(m_min/k_max) = {tc:.3e} s): use dt_s ≤ {:.3e} \
+                     or numerics.mass_scaling ≥ {:.3e}",
+                    DT_WARN_FRACTION * tc,
+                    n.mass_scaling * mass_scaling_for(n.dt_s, tc, DT_WARN_FRACTION)
+                ),
+            ));
+        }
+        Ok(Setup {
+            config: self.clone(),
+            materials,
+            counts,
+            pairs,
+            tc_s: tc,
+            dt_check,
+        })
+    }
+
+    fn material_spec(&self, name: &str, field: &str) -> Result<MaterialSpec> {
+        let defined: Vec<&MaterialSpec> =
+            self.materials.iter().filter(|m| m.name == name).collect();
+        if defined.len() > 1 {
+            return Err(Error::invalid(
+                "materials.name",
+                format!("{name:?}"),
+                "each material name may be defined once",
+            ));
+        }
+        let spec = match defined.first() {
+            Some(m) => (*m).clone(),
+            None => match presets::preset(name) {
+                Some(p) => p.to_spec(),
+                None => {
+                    return Err(Error::invalid(
+                        field,
+                        format!("{name:?}"),
+                        format!(
+                            "must be a preset ({}) or a material defined in [[materials]]",
+                            presets::PRESETS.map(|p| p.name).join(", ")
+                        ),
+                    ))
+                }
+            },
+        };
+        // Fill unset fields from the named preset.
+        let Some(pname) = &spec.preset else {
+            return Ok(spec);
+        };
+        let base = presets::preset(pname).ok_or_else(|| {
+            Error::invalid(
+                format!("materials[{name}].preset"),
+                format!("{pname:?}"),
+                format!(
+                    "must be one of {}",
+                    presets::PRESETS.map(|p| p.name).join(", ")
+                ),
+            )
+        })?;
+        let b = base.to_spec();
+        Ok(MaterialSpec {
+            name: spec.name.clone(),
+            preset: spec.preset.clone(),
+            d10_um: spec.d10_um.or(b.d10_um),
+            d50_um: spec.d50_um.or(b.d50_um),
+            d90_um: spec.d90_um.or(b.d90_um),
+            density_kg_per_m3: spec.density_kg_per_m3.or(b.density_kg_per_m3),
+            q_max: spec.q_max.or(b.q_max),
+            diffusion_um2_per_s: spec.diffusion_um2_per_s.or(b.diffusion_um2_per_s),
+            friction_angle_rad: spec.friction_angle_rad.or(b.friction_angle_rad),
+            contact: spec.contact.clone(),
+        })
+    }
+
+    fn resolve_material(&self, spec: &MaterialSpec) -> Result<Material> {
+        let f = |key: &str| format!("materials[{}].{key}", spec.name);
+        let need = |key: &str, v: Option<f64>| {
+            v.ok_or_else(|| Error::invalid(f(key), "missing", "required (or set a preset)"))
+        };
+        let d10 = need("d10_um", spec.d10_um)?;
+        let d50 = need("d50_um", spec.d50_um)?;
+        let d90 = need("d90_um", spec.d90_um)?;
+        positive(&f("d10_um"), d10)?;
+        if d10 >= d50 {
+            return Err(Error::invalid(
+                f("d10_um"),
+                d10,
+                format!("must be less than d50_um = {d50}"),
+            ));
+        }
+        if d50 >= d90 {
+            return Err(Error::invalid(
+                f("d90_um"),
+                d90,
+                format!("must be greater than d50_um = {d50}"),
+            ));
+        }
+        let density = need("density_kg_per_m3", spec.density_kg_per_m3)?;
+        positive(&f("density_kg_per_m3"), density)?;
+        let q_max = need("q_max", spec.q_max)?;
+        if !(q_max.is_finite() && q_max >= 1.0) {
+            return Err(Error::invalid(
+                f("q_max"),
+                q_max,
+                "must be at least 1 (g/g)",
+            ));
+        }
+        let diffusion = need("diffusion_um2_per_s", spec.diffusion_um2_per_s)?;
+        non_negative(&f("diffusion_um2_per_s"), diffusion)?;
+        let phi = need("friction_angle_rad", spec.friction_angle_rad)?;
+        friction_angle(&f("friction_angle_rad"), phi)?;
+
+        let c = &self.contact;
+        let o = spec.contact.clone().unwrap_or_default();
+        let k1 = o.k1_n_per_m.unwrap_or(c.k1_n_per_m);
+        let kp = o.kp_n_per_m.unwrap_or(c.kp_n_per_m);
+        positive(&f("contact.k1_n_per_m"), k1)?;
+        if kp <= k1 {
+            return Err(Error::invalid(
+                f("contact.kp_n_per_m"),
+                kp,
+                format!("must be greater than k1 = {k1}"),
+            ));
+        }
+        let kc_over = o.kc_over_k1.unwrap_or(c.kc_over_k1);
+        non_negative(&f("contact.kc_over_k1"), kc_over)?;
+        let phi_f = o.phi_f.unwrap_or(c.phi_f);
+        in_range(&f("contact.phi_f"), phi_f, 0.0, 1.0)?;
+        let ks_over = o.ks_over_k1.unwrap_or(c.ks_over_k1);
+        non_negative(&f("contact.ks_over_k1"), ks_over)?;
+        let zeta = o.damping_ratio.unwrap_or(c.damping_ratio);
+        non_negative(&f("contact.damping_ratio"), zeta)?;
+        let d_m = 1e-6;
+        let size = SizeModel::new(
+            self.sizes.distribution,
+            d10 * d_m,
+            d50 * d_m,
+            d90 * d_m,
+            d10 * d_m * self.sizes.tail_min_over_d10,
+            d90 * d_m * self.sizes.tail_max_over_d90,
+        );
+        let mut material = Material {
+            name: spec.name.clone(),
+            d10_m: d10 * d_m,
+            d50_m: d50 * d_m,
+            d90_m: d90 * d_m,
+            density_kg_per_m3: density,
+            q_max,
+            diffusion_m2_per_s: diffusion * 1e-12,
+            contact: MaterialContact {
+                k1,
+                kp,
+                kc: kc_over * k1,
+                phi_f,
+                ks: ks_over * k1,
+                g0: 0.0,
+                friction_angle_rad: phi,
+            },
+            size,
+        };
+        // G0 from the damping ratio on the median pair: 2ζ·sqrt(k1·m*), m* = m50/2.
+        let m50 = material.sphere_mass(material.d50_m);
+        material.contact.g0 = match o.g0_ns_per_m.or(c.g0_ns_per_m) {
+            Some(g) => {
+                non_negative(&f("contact.g0_ns_per_m"), g)?;
+                g
+            }
+            None => 2.0 * zeta * (k1 * 0.5 * m50).sqrt(),
+        };
+        Ok(material)
+    }
+
+    fn resolve_formulation(&self) -> Result<(Vec<Material>, Vec<u64>)> {
+        let comps = &self.formulation.components;
+        if comps.is_empty() {
+            return Err(Error::invalid(
+                "formulation.components",
+                "[]",
+                "must list at least one component",
+            ));
+        }
+        let mut materials = Vec::new();
+        for (i, comp) in comps.iter().enumerate() {
+            let field = format!("formulation.components[{i}].material");
+            if comps[..i].iter().any(|c| c.material == comp.material) {
+                return Err(Error::invalid(
+                    field,
+                    format!("{:?}", comp.material),
+                    "each material may appear in one component only",
+                ));
+            }
+            let spec = self.material_spec(&comp.material, &field)?;
+            materials.push(self.resolve_material(&spec)?);
+        }
+        let by_count = comps
+            .iter()
+            .all(|c| c.count.is_some() && c.mass_fraction.is_none());
+        let by_mass = comps
+            .iter()
+            .all(|c| c.mass_fraction.is_some() && c.count.is_none());
+        let counts = if by_count {
+            for (i, c) in comps.iter().enumerate() {
+                if c.count == Some(0) {
+                    return Err(Error::invalid(
+                        format!("formulation.components[{i}].count"),
+                        0,
+                        "must be at least 1",
+                    ));
+                }
+            }
+            if self.formulation.total_particles.is_some() {
+                return Err(Error::invalid(
+                    "formulation.total_particles",
+                    self.formulation.total_particles.unwrap_or(0),
+                    "only with mass fractions (the counts already give the total)",
+                ));
+            }
+            comps.iter().map(|c| c.count.unwrap_or(0)).collect()
+        } else if by_mass {
+            let total = self.formulation.total_particles.ok_or_else(|| {
+                Error::invalid(
+                    "formulation.total_particles",
+                    "missing",
+                    "required when components give mass_fraction",
+                )
+            })?;
+            mass_fraction_counts(comps, &materials, total)?
+        } else {
+            return Err(Error::invalid(
+                "formulation.components",
+                "mixed",
+                "every component needs exactly one of count or mass_fraction, the same for all",
+            ));
+        };
+        let total: u64 = counts.iter().sum();
+        if !(1..=MAX_PARTICLES).contains(&total) {
+            return Err(Error::invalid(
+                "formulation",
+                total,
+                format!("total particle count must be 1..={MAX_PARTICLES}"),
+            ));
+        }
+        Ok((materials, counts))
+    }
+}
+
+/// Largest particle count a configuration may ask for (u32 ids, headroom for the GPU).
+pub const MAX_PARTICLES: u64 = 100_000_000;
+
+/// Number counts from mass fractions: N_i ∝ w_i/(ρ_i·E[V_i]), rounded so they sum to
+/// `total`.
+fn mass_fraction_counts(
+    comps: &[ComponentSpec],
+    materials: &[Material],
+    total: u64,
+) -> Result<Vec<u64>> {
+    let mut sum = 0.0;
+    for (i, c) in comps.iter().enumerate() {
+        let w = c.mass_fraction.unwrap_or(0.0);
+        in_range_open_top(
+            &format!("formulation.components[{i}].mass_fraction"),
+            w,
+            0.0,
+            1.0 + 1e-12,
+        )?;
+        if w == 0.0 {
+            return Err(Error::invalid(
+                format!("formulation.components[{i}].mass_fraction"),
+                w,
+                "must be greater than 0",
+            ));
+        }
+        sum += w;
+    }
+    if (sum - 1.0).abs() > 1e-6 {
+        return Err(Error::invalid(
+            "formulation.components.mass_fraction",
+            sum,
+            "the fractions must sum to 1",
+        ));
+    }
+    let weights: Vec<f64> = comps
+        .iter()
+        .zip(materials)
+        .map(|(c, m)| {
+            c.mass_fraction.unwrap_or(0.0) / (m.density_kg_per_m3 * m.size.mean_volume_m3())
+        })
+        .collect();
+    let wsum: f64 = weights.iter().sum();
+    let mut counts: Vec<u64> = weights
+        .iter()
+        .map(|w| (w / wsum * total as f64).round() as u64)
+        .collect();
+    // Give the rounding remainder to the largest component.
+    let assigned: u64 = counts.iter().sum();
+    let big = (0..counts.len()).max_by_key(|&i| counts[i]).unwrap_or(0);
+    counts[big] = (counts[big] + total).saturating_sub(assigned);
+    Ok(counts)
+}
+
+fn positive(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            v,
+            "must be a finite number greater than 0",
+        ))
+    }
+}
+
+fn non_negative(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "must be a finite number ≥ 0"))
+    }
+}
+
+fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, format!("must be in [{lo}, {hi}]")))
+    }
+}
+
+fn in_range_open(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if v.is_finite() && v > lo && v < hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, format!("must be in ({lo}, {hi})")))
+    }
+}
+
+fn in_range_open_top(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if v.is_finite() && v >= lo && v < hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, format!("must be in [{lo}, {hi})")))
+    }
+}
+
+fn friction_angle(field: &str, v: f64) -> Result<()> {
+    in_range_open_top(field, v, 0.0, std::f64::consts::FRAC_PI_2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quickstart_and_shipped_configs_validate() {
+        let q = Config::quickstart().validate().unwrap();
+        assert!(!q.materials.is_empty());
+        for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/configs")).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let setup = Config::from_file(&path).unwrap().validate();
+                assert!(setup.is_ok(), "{}: {:?}", path.display(), setup.err());
+            }
+        }
+    }
+
+    #[test]
+    fn median_pair_damping_ratio_gives_g0() {
+        let s = Config::quickstart().validate().unwrap();
+        let m = &s.materials[0];
+        let m50 = m.sphere_mass(m.d50_m);
+        let zeta = s.config.contact.damping_ratio;
+        let want = 2.0 * zeta * (m.contact.k1 * m50 / 2.0).sqrt();
+        assert!((m.contact.g0 / want - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn mass_fractions_give_counts_in_proportion() {
+        let text = r#"
+            [formulation]
+            total_particles = 10000
+            components = [ { material = "PH101", mass_fraction = 0.95 },
+                           { material = "CCS", mass_fraction = 0.05 } ]
+            [compaction]
+            target_pressure_mpa = 162
+        "#;
+        let s = Config::from_toml(text, "t").unwrap().validate().unwrap();
+        assert_eq!(s.counts.iter().sum::<u64>(), 10000);
+        let mass = |i: usize| {
+            s.counts[i] as f64
+                * s.materials[i].density_kg_per_m3
+                * s.materials[i].size.mean_volume_m3()
+        };
+        let w = mass(1) / (mass(0) + mass(1));
+        assert!((w - 0.05).abs() < 0.001, "{w}");
+    }
+}

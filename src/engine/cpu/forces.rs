@@ -1,0 +1,125 @@
+//! Stage 3, `forces`: one task per particle gathers over its neighbour list and the walls.
+//! Each pair is evaluated in canonical order (smaller id as body a), so both copies of a
+//! contact see bitwise-identical inputs: exact action–reaction and identical histories
+//! without atomics (SPEC §11).
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::engine::state::{
+    NeighbourEntry, NeighbourList, Particles, SimParams, StepForces, Walls, NUM_WALLS,
+};
+use crate::physics::contact::{pair_contact, wall_contact, Body, ContactHistory};
+use crate::physics::params::PairTable;
+
+/// Computes every particle's force, torque and per-wall reaction, updating the contact
+/// histories in `list` and `wall_history`.
+pub fn forces(
+    particles: &Particles,
+    list: &mut NeighbourList,
+    wall_history: &mut [[ContactHistory; NUM_WALLS]],
+    walls: &Walls,
+    pairs: &PairTable,
+    params: &SimParams,
+    out: &mut StepForces,
+) {
+    let n = particles.len();
+    out.force.resize(n, DVec3::ZERO);
+    out.torque.resize(n, DVec3::ZERO);
+    out.wall_force.resize(n, [DVec3::ZERO; NUM_WALLS]);
+    let slices = split_csr_mut(&mut list.entries, &list.offsets);
+    slices
+        .into_par_iter()
+        .zip(wall_history.par_iter_mut())
+        .zip(out.force.par_iter_mut())
+        .zip(out.torque.par_iter_mut())
+        .zip(out.wall_force.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, ((((entries, walls_h), f_out), t_out), wf_out))| {
+            let (f, t, wf) = particle_forces(i, particles, entries, walls_h, walls, pairs, params);
+            *f_out = f;
+            *t_out = t;
+            *wf_out = wf;
+        });
+}
+
+fn body(p: &Particles, i: usize) -> Body {
+    Body {
+        radius_m: p.radius[i],
+        velocity: p.vel[i],
+        angular_velocity: p.omega[i],
+    }
+}
+
+/// Force and torque on particle `i` and its reactions on the walls.
+fn particle_forces(
+    i: usize,
+    p: &Particles,
+    entries: &mut [NeighbourEntry],
+    wall_h: &mut [ContactHistory; NUM_WALLS],
+    walls: &Walls,
+    pairs: &PairTable,
+    params: &SimParams,
+) -> (DVec3, DVec3, [DVec3; NUM_WALLS]) {
+    let mut force = params.gravity * p.mass[i];
+    let mut torque = DVec3::ZERO;
+    for e in entries.iter_mut() {
+        let j = e.partner as usize;
+        let i_is_a = p.id[i] < p.id[j];
+        let (a, b) = if i_is_a { (i, j) } else { (j, i) };
+        let rel = p.pos[b] - p.pos[a];
+        let params_ab = pairs.pair(p.material[a], p.material[b]);
+        if let Some(c) = pair_contact(
+            rel,
+            &body(p, a),
+            &body(p, b),
+            params_ab,
+            &mut e.history,
+            params.dt_s,
+            params.contact_point,
+        ) {
+            if i_is_a {
+                force += c.force_a;
+                torque += c.torque_a;
+            } else {
+                force -= c.force_a;
+                torque += c.torque_b;
+            }
+        }
+    }
+    let mut reactions = [DVec3::ZERO; NUM_WALLS];
+    let own = body(p, i);
+    for (w, wall) in walls.iter().enumerate() {
+        let Some((overlap, normal)) = wall.overlap(p.pos[i], p.radius[i]) else {
+            wall_h[w] = ContactHistory::default();
+            continue;
+        };
+        if let Some(c) = wall_contact(
+            overlap,
+            normal,
+            &own,
+            wall.velocity(),
+            pairs.wall(p.material[i]),
+            params.wall_law,
+            &mut wall_h[w],
+            params.dt_s,
+            params.contact_point,
+        ) {
+            force += c.force;
+            torque += c.torque;
+            reactions[w] = -c.force;
+        }
+    }
+    (force, torque, reactions)
+}
+
+/// Splits CSR entries into one mutable slice per row.
+fn split_csr_mut<'a, T>(mut entries: &'a mut [T], offsets: &[u32]) -> Vec<&'a mut [T]> {
+    let mut rows = Vec::with_capacity(offsets.len().saturating_sub(1));
+    for w in offsets.windows(2) {
+        let (row, rest) = entries.split_at_mut((w[1] - w[0]) as usize);
+        rows.push(row);
+        entries = rest;
+    }
+    rows
+}

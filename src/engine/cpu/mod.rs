@@ -1,0 +1,14 @@
+//! CPU reference stages (f64, rayon, deterministic for any thread count): one file per
+//! stage of SPEC §11, each a function of the stage's name.
+
+pub mod bin;
+pub mod forces;
+pub mod integrate;
+pub mod neighbours;
+pub mod reduce;
+
+pub use bin::{bin, CellGrid};
+pub use forces::forces;
+pub use integrate::integrate;
+pub use neighbours::neighbours;
+pub use reduce::{diagnostics, max_displacement, reduce, Diagnostics, WallTotals};

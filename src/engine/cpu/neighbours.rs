@@ -1,0 +1,105 @@
+//! Stage 2, `neighbours`: Verlet list in CSR form with a skin, contact history carried over
+//! by partner id (SPEC §11).
+
+use rayon::prelude::*;
+
+use super::bin::CellGrid;
+use crate::engine::state::{NeighbourEntry, NeighbourList, Particles};
+
+/// Builds the neighbour list of `particles` from the binned `grid`: every pair closer than
+/// ri + rj + `skin_m` in both directions, sorted by partner id, histories copied from `old`.
+pub fn neighbours(
+    particles: &Particles,
+    grid: &CellGrid,
+    old: &NeighbourList,
+    skin_m: f64,
+) -> NeighbourList {
+    let n = particles.len();
+    let has_old = old.offsets.len() == n + 1;
+    let lists: Vec<Vec<NeighbourEntry>> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let pi = particles.pos[i];
+            let ri = particles.radius[i];
+            let c = grid.coords(pi);
+            let mut found: Vec<u32> = Vec::new();
+            for dz in -1..=1i64 {
+                for dy in -1..=1i64 {
+                    for dx in -1..=1i64 {
+                        let q = [c[0] + dx, c[1] + dy, c[2] + dz];
+                        if (0..3).any(|k| q[k] < 0 || q[k] >= grid.dims[k] as i64) {
+                            continue;
+                        }
+                        for &j in grid.cell(grid.index(q)) {
+                            let j = j as usize;
+                            if j == i {
+                                continue;
+                            }
+                            let reach = ri + particles.radius[j] + skin_m;
+                            if (particles.pos[j] - pi).length_squared() < reach * reach {
+                                found.push(j as u32);
+                            }
+                        }
+                    }
+                }
+            }
+            found.sort_unstable_by_key(|&j| particles.id[j as usize]);
+            let previous = if has_old { old.of(i) } else { &[] };
+            found
+                .into_iter()
+                .map(|j| {
+                    let history = previous
+                        .binary_search_by_key(&particles.id[j as usize], |e| {
+                            particles.id[e.partner as usize]
+                        })
+                        .map(|k| previous[k].history)
+                        .unwrap_or_default();
+                    NeighbourEntry {
+                        partner: j,
+                        history,
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let mut offsets = Vec::with_capacity(n + 1);
+    offsets.push(0u32);
+    for l in &lists {
+        offsets.push(offsets.last().copied().unwrap_or(0) + l.len() as u32);
+    }
+    NeighbourList {
+        offsets,
+        entries: lists.into_iter().flatten().collect(),
+        ref_pos: particles.pos.clone(),
+        ref_radius: particles.radius.clone(),
+        builds: old.builds + 1,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::cpu::bin::bin;
+    use glam::DVec3;
+
+    #[test]
+    fn list_is_symmetric_sorted_and_keeps_history() {
+        let mut p = Particles::default();
+        for k in 0..5 {
+            p.push(DVec3::new(k as f64 * 1.9, 0.0, 0.0), 1.0, 0, 1.0);
+        }
+        p.push(DVec3::new(0.0, 2.05, 0.0), 1.0, 0, 1.0);
+        let grid = bin(&p.pos, 2.0 + 0.2);
+        let mut nl = neighbours(&p, &grid, &NeighbourList::default(), 0.2);
+        let partners = |nl: &NeighbourList, i: usize| -> Vec<u32> {
+            nl.of(i).iter().map(|e| e.partner).collect()
+        };
+        assert_eq!(partners(&nl, 0), vec![1, 5]);
+        assert_eq!(partners(&nl, 2), vec![1, 3]);
+        assert_eq!(partners(&nl, 5), vec![0]);
+        nl.entries[1].history.shear = DVec3::X; // 0 → 5
+        let again = neighbours(&p, &grid, &nl, 0.2);
+        assert_eq!(again.of(0)[1].history.shear, DVec3::X);
+        assert_eq!(again.builds, 2);
+    }
+}

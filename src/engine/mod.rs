@@ -1,0 +1,12 @@
+//! The simulation engine: particle state, contact list and the stage pipeline of SPEC §11.
+//!
+//! [`pipeline::Simulation::step`] runs the stages in order; each stage is a function of the
+//! same name in [`cpu`] (`bin`, `neighbours`, `forces`, `integrate`, `reduce`), the CPU
+//! reference that the WGSL kernels mirror.
+
+pub mod cpu;
+pub mod pipeline;
+pub mod state;
+
+pub use pipeline::Simulation;
+pub use state::*;

@@ -1,0 +1,69 @@
+//! Typed errors. Every user-facing error names the field (or file), the offending value and
+//! what is allowed, on one line.
+
+use std::path::PathBuf;
+
+/// Result alias used throughout the crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Everything that can go wrong in tabletdem, from bad input to a failed run.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A configuration value outside its allowed range.
+    #[error("config error: {field} = {value}: {allowed}")]
+    Invalid {
+        field: String,
+        value: String,
+        allowed: String,
+    },
+    /// The TOML text could not be parsed into a configuration.
+    #[error("config error in {path}{location}: {message}")]
+    Parse {
+        path: String,
+        location: String,
+        message: String,
+    },
+    /// A packing file that is malformed.
+    #[error("packing error in {path}: {message}")]
+    Packing { path: String, message: String },
+    /// A file could not be read or written.
+    #[error("cannot {action} {path}: {source}")]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// An output directory that would be overwritten.
+    #[error(
+        "output directory {0} exists and is not empty: choose another --output or pass --force"
+    )]
+    OutputExists(PathBuf),
+    /// A run that failed physically (blow-up, particle escape, …).
+    #[error("run failed: {0}")]
+    Run(String),
+}
+
+impl Error {
+    /// Shorthand for [`Error::Invalid`].
+    pub fn invalid(
+        field: impl Into<String>,
+        value: impl std::fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
+        Error::Invalid {
+            field: field.into(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Io`].
+    pub fn io(action: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            action,
+            path: path.into(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,23 @@
+//! tabletdem — discrete element simulation of pharmaceutical tablet compaction and
+//! disintegration (see `../shared/SPEC.md`).
+//!
+//! The crate is layered the way SPEC §11 and STYLE.md describe:
+//! - [`config`]: TOML configuration, validation, material and formulation presets;
+//! - [`physics`]: pure laws (Luding normal law, tangential friction, contact geometry,
+//!   critical time step);
+//! - [`engine`]: the particle state, the contact list and the stage pipeline
+//!   (`bin → neighbours → forces → integrate → reduce`), with the CPU reference stages in
+//!   [`engine::cpu`];
+//! - [`protocol`]: what drives a run (size sampling, loose packing, die compaction, ejection);
+//! - [`analysis`]: diagnostics that only read the state (voxel porosity, tablet height);
+//! - [`io`]: CSV and JSON outputs, written atomically.
+
+pub mod analysis;
+pub mod config;
+pub mod engine;
+pub mod error;
+pub mod io;
+pub mod physics;
+pub mod protocol;
+
+pub use error::{Error, Result};

@@ -1,0 +1,230 @@
+//! `tabletdem` command line: parse, call the library, print.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+
+use tabletdem::config::{Config, Setup};
+use tabletdem::io::packing::write_packing;
+use tabletdem::protocol::packing::{generate_packing, to_packed};
+use tabletdem::protocol::run::{dt_warning, run_compaction, RunOptions, RunSummary};
+use tabletdem::{Error, Result};
+
+/// GPU-accelerated DEM of pharmaceutical tablet compaction and disintegration.
+#[derive(Parser)]
+#[command(name = "tabletdem", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the whole pipeline (with no CONFIG: the embedded quick-start).
+    Run {
+        /// Configuration file (TOML).
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Pack, compact, unload and eject a tablet.
+    Compact {
+        /// Configuration file (TOML).
+        config: PathBuf,
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Generate the loose packing only and write it as CSV (id,x,y,z,r,material).
+    Pack {
+        /// Configuration file (TOML).
+        config: PathBuf,
+        /// Packing file to write.
+        #[arg(long)]
+        output: PathBuf,
+        /// Overwrite an existing file.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        common: CommonArgs,
+    },
+    /// Check a configuration and print what it resolves to.
+    Validate {
+        /// Configuration file (TOML).
+        config: PathBuf,
+    },
+}
+
+#[derive(Args)]
+struct CommonArgs {
+    /// Override numerics.seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Output directory (default: runs/NAME-UNIXTIME).
+    #[arg(long)]
+    output: Option<PathBuf>,
+    /// Write into an existing, non-empty output directory.
+    #[arg(long)]
+    force: bool,
+    /// Import this packing CSV instead of generating one.
+    #[arg(long)]
+    packing: Option<PathBuf>,
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn load(config: Option<&Path>, seed: Option<u64>) -> Result<Setup> {
+    let mut cfg = match config {
+        Some(p) => Config::from_file(p)?,
+        None => Config::quickstart(),
+    };
+    if let Some(s) = seed {
+        cfg.numerics.seed = s;
+    }
+    let setup = cfg.validate()?;
+    if let Some(w) = dt_warning(&setup) {
+        eprintln!("{w}");
+    }
+    Ok(setup)
+}
+
+fn threads(n: Option<usize>) -> Result<()> {
+    if let Some(n) = n {
+        if n == 0 {
+            return Err(Error::invalid("--threads", 0, "must be at least 1"));
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .map_err(|e| Error::Run(e.to_string()))?;
+    }
+    Ok(())
+}
+
+fn default_output(name: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from("runs").join(format!("{name}-{secs}"))
+}
+
+fn print_summary(s: &RunSummary, dir: &Path) {
+    let c = &s.compaction;
+    println!("tablet {:?}: {} spheres", s.name, s.packing.particles);
+    println!(
+        "  loose packing: fill height {:.3} mm, solid fraction {:.3}",
+        s.packing.fill_height_m * 1e3,
+        s.packing.solid_fraction
+    );
+    println!(
+        "  peak pressure {:.1} MPa (target {:.1})",
+        c.peak_pressure_mpa, c.target_pressure_mpa
+    );
+    for (label, p) in [
+        ("at peak", &c.at_peak),
+        ("after unloading", &c.after_unloading),
+        ("after ejection", &c.after_ejection),
+    ] {
+        println!(
+            "  porosity {label:>16}: {:5.1}% (core {:5.1}%), H {:.3} mm, R {:.3} mm [{}]",
+            100.0 * p.porosity,
+            100.0 * p.core_porosity,
+            p.height_m * 1e3,
+            p.radius_m * 1e3,
+            p.volume
+        );
+    }
+    println!("  outputs in {}", dir.display());
+}
+
+fn execute(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Validate { config } => {
+            let setup = load(Some(&config), None)?;
+            println!("{}: valid", config.display());
+            for (m, n) in setup.materials.iter().zip(&setup.counts) {
+                println!(
+                    "  {} × {n}: D10/D50/D90 = {:.0}/{:.0}/{:.0} µm, ρ = {} kg/m³, k1 = {} N/m, kp = {} N/m, G0 = {:.3e} N·s/m",
+                    m.name,
+                    m.d10_m * 1e6,
+                    m.d50_m * 1e6,
+                    m.d90_m * 1e6,
+                    m.density_kg_per_m3,
+                    m.contact.k1,
+                    m.contact.kp,
+                    m.contact.g0
+                );
+            }
+            println!(
+                "  dt = {:e} s = {:.3}·tc (tc = {:.3e} s), mass scaling {}",
+                setup.config.numerics.dt_s,
+                setup.config.numerics.dt_s / setup.tc_s,
+                setup.tc_s,
+                setup.config.numerics.mass_scaling
+            );
+            Ok(())
+        }
+        Command::Run { config, run } => run_command(config.as_deref(), run),
+        Command::Compact { config, run } => run_command(Some(&config), run),
+        Command::Pack {
+            config,
+            output,
+            force,
+            common,
+        } => {
+            threads(common.threads)?;
+            let setup = load(Some(&config), common.seed)?;
+            if output.exists() && !force {
+                return Err(Error::OutputExists(output));
+            }
+            let (particles, report) = generate_packing(&setup, !common.quiet)?;
+            write_packing(&output, &to_packed(&particles, &setup))?;
+            println!(
+                "{} spheres, fill height {:.3} mm, solid fraction {:.3} → {}",
+                report.particles,
+                report.fill_height_m * 1e3,
+                report.solid_fraction,
+                output.display()
+            );
+            Ok(())
+        }
+    }
+}
+
+fn run_command(config: Option<&Path>, run: RunArgs) -> Result<()> {
+    threads(run.common.threads)?;
+    let setup = load(config, run.common.seed)?;
+    let output = run
+        .output
+        .unwrap_or_else(|| default_output(&setup.config.name));
+    let opts = RunOptions {
+        output: output.clone(),
+        force: run.force,
+        progress: !run.common.quiet,
+        packing_file: run.packing,
+    };
+    let summary = run_compaction(&setup, &opts)?;
+    print_summary(&summary, &output);
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match execute(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

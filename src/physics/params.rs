@@ -1,0 +1,148 @@
+//! Contact parameters of one material and their combination for a pair (SPEC §4).
+
+use super::luding::LudingParams;
+
+/// Contact parameters of one material, SI units.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct MaterialContact {
+    /// Loading stiffness k1 (N/m).
+    pub k1: f64,
+    /// Limit plastic unloading stiffness kp (N/m).
+    pub kp: f64,
+    /// Adhesion stiffness kc (N/m).
+    pub kc: f64,
+    /// Plasticity depth φf (–).
+    pub phi_f: f64,
+    /// Tangential stiffness ks (N/m).
+    pub ks: f64,
+    /// Viscous damping coefficient G0 (N·s/m), normal and tangential.
+    pub g0: f64,
+    /// Contact friction angle (rad); μ = tan of it.
+    pub friction_angle_rad: f64,
+}
+
+/// Combined parameters of one contact (pair or particle–wall).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairParams {
+    /// Normal-law parameters.
+    pub luding: LudingParams,
+    /// Tangential stiffness (N/m).
+    pub ks: f64,
+    /// Viscous damping coefficient (N·s/m).
+    pub g0: f64,
+    /// Friction coefficient μ = tan(min(φa, φb)).
+    pub mu: f64,
+}
+
+/// Harmonic combination x = 2·xa·xb/(xa + xb) (SPEC §4); equal values are kept, 0 if both
+/// are 0.
+pub fn harmonic(xa: f64, xb: f64) -> f64 {
+    if xa == xb {
+        xa
+    } else if xa + xb == 0.0 {
+        0.0
+    } else {
+        2.0 * xa * xb / (xa + xb)
+    }
+}
+
+/// Parameters of a contact between materials `a` and `b` (SPEC §4).
+pub fn combine(a: &MaterialContact, b: &MaterialContact) -> PairParams {
+    PairParams {
+        luding: LudingParams {
+            k1: harmonic(a.k1, b.k1),
+            kp: harmonic(a.kp, b.kp),
+            kc: harmonic(a.kc, b.kc),
+            phi_f: harmonic(a.phi_f, b.phi_f),
+        },
+        ks: harmonic(a.ks, b.ks),
+        g0: harmonic(a.g0, b.g0),
+        mu: a.friction_angle_rad.min(b.friction_angle_rad).tan(),
+    }
+}
+
+/// Table of combined parameters for every ordered pair of materials.
+#[derive(Debug, Clone)]
+pub struct PairTable {
+    n: usize,
+    pairs: Vec<PairParams>,
+    walls: Vec<PairParams>,
+}
+
+impl PairTable {
+    /// Builds the table. A wall has the material of the particle touching it, with
+    /// `wall_friction_angle_rad` as its friction angle when given.
+    pub fn new(materials: &[MaterialContact], wall_friction_angle_rad: Option<f64>) -> Self {
+        let n = materials.len();
+        let mut pairs = Vec::with_capacity(n * n);
+        for a in materials {
+            for b in materials {
+                pairs.push(combine(a, b));
+            }
+        }
+        let walls = materials
+            .iter()
+            .map(|m| {
+                let wall = MaterialContact {
+                    friction_angle_rad: wall_friction_angle_rad.unwrap_or(m.friction_angle_rad),
+                    ..*m
+                };
+                combine(m, &wall)
+            })
+            .collect();
+        PairTable { n, pairs, walls }
+    }
+
+    /// Parameters of a contact between material indices `a` and `b`.
+    pub fn pair(&self, a: u32, b: u32) -> &PairParams {
+        &self.pairs[a as usize * self.n + b as usize]
+    }
+
+    /// Parameters of a contact between material `a` and a wall.
+    pub fn wall(&self, a: u32) -> &PairParams {
+        &self.walls[a as usize]
+    }
+
+    /// Largest stiffness of any contact (N/m): kp of pairs and walls (the wall law uses kp).
+    pub fn max_stiffness(&self) -> f64 {
+        self.pairs
+            .iter()
+            .chain(&self.walls)
+            .map(|p| p.luding.kp.max(p.luding.k1).max(p.ks))
+            .fold(0.0, f64::max)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mat(k1: f64, phi: f64) -> MaterialContact {
+        MaterialContact {
+            k1,
+            kp: 14.0 * k1,
+            kc: 0.1 * k1,
+            phi_f: 0.999,
+            ks: 0.2 * k1,
+            g0: 1e-3,
+            friction_angle_rad: phi,
+        }
+    }
+
+    #[test]
+    fn harmonic_mean_of_stiffnesses() {
+        assert_eq!(harmonic(5.0, 5.0), 5.0);
+        assert!((harmonic(1.0, 3.0) - 1.5).abs() < 1e-15);
+        assert_eq!(harmonic(0.0, 0.0), 0.0);
+        let p = combine(&mat(10_000.0, 0.41), &mat(20_000.0, 0.69));
+        assert!((p.luding.k1 - 2.0 * 1e4 * 2e4 / 3e4).abs() < 1e-9);
+        assert!(
+            (p.mu - 0.41f64.tan()).abs() < 1e-15,
+            "friction uses the smaller angle"
+        );
+        let t = PairTable::new(&[mat(1e4, 0.41), mat(2e4, 0.69)], None);
+        assert_eq!(t.pair(0, 1), t.pair(1, 0));
+        assert_eq!(t.wall(1).luding.k1, 2e4);
+        assert_eq!(t.max_stiffness(), 14.0 * 2e4);
+    }
+}

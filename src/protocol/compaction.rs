@@ -1,0 +1,378 @@
+//! Die compaction (SPEC §7): the upper punch moves down with a sinusoidal (or constant)
+//! speed profile, turns when its pressure reaches the target (force control, checked every
+//! step), retracts with the mirrored profile until it loses contact; then the die wall is
+//! removed and the tablet relaxes on the lower punch.
+
+use std::f64::consts::PI;
+
+use glam::DVec2;
+use serde::Serialize;
+
+use crate::analysis::height::{radial_extent_quantile, top_surface_height};
+use crate::analysis::porosity::{voxel_porosity, Region};
+use crate::config::{Setup, SpeedProfile};
+use crate::engine::state::{die_walls, Particles, DIE_WALL, LOWER_PUNCH, UPPER_PUNCH};
+use crate::engine::Simulation;
+use crate::error::{Error, Result};
+use crate::io::series::Series;
+use crate::protocol::progress::Progress;
+
+/// Slowest punch speed, as a fraction of the mean (keeps the sine's ends from stalling).
+pub const SPEED_FLOOR_FRACTION: f64 = 0.02;
+/// Quantile of ρ + r used as the tablet radius out of the die (SPEC §13).
+pub const RADIUS_QUANTILE: f64 = 0.99;
+/// The top surface is averaged over cells within this fraction of the radius (SPEC §9).
+pub const HEIGHT_AXIS_FRACTION: f64 = 0.5;
+/// The punch may not pass this fraction of the fully dense height without reaching the
+/// target pressure.
+const DENSE_HEIGHT_LIMIT: f64 = 0.5;
+
+/// Phase of the compaction protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Phase {
+    Loading = 0,
+    Unloading = 1,
+    Ejection = 2,
+}
+
+/// Punch speed profile over the planned stroke.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PunchProfile {
+    pub kind: SpeedProfile,
+    pub mean_speed_m_per_s: f64,
+    /// Duration of the planned stroke, stroke / mean speed (s).
+    pub stroke_time_s: f64,
+}
+
+impl PunchProfile {
+    /// Speed (m/s, ≥ 0) at time `t_s` since the start of loading. The sinusoidal profile is
+    /// (π/2)·v̄·sin(πt/T): its mean over the planned stroke T is v̄, and the planned stroke
+    /// ends at the fully dense height, so the punch slows towards its turning point.
+    pub fn speed(&self, t_s: f64) -> f64 {
+        let v = self.mean_speed_m_per_s;
+        let raw = match self.kind {
+            SpeedProfile::Constant => v,
+            SpeedProfile::Sinusoidal => {
+                if (0.0..=self.stroke_time_s).contains(&t_s) {
+                    0.5 * PI * v * (PI * t_s / self.stroke_time_s).sin()
+                } else {
+                    0.0
+                }
+            }
+        };
+        raw.max(SPEED_FLOOR_FRACTION * v)
+    }
+}
+
+/// Porosity with the volume it refers to.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct StagePorosity {
+    pub porosity: f64,
+    /// Porosity of the core: inner 80% of the radius and of the height.
+    pub core_porosity: f64,
+    pub height_m: f64,
+    pub radius_m: f64,
+    /// How the volume was measured.
+    pub volume: &'static str,
+}
+
+/// Summary of a compaction (SPEC §7).
+#[derive(Debug, Clone, Serialize)]
+pub struct CompactionSummary {
+    pub peak_pressure_mpa: f64,
+    pub target_pressure_mpa: f64,
+    pub time_at_peak_s: f64,
+    pub at_peak: StagePorosity,
+    pub after_unloading: StagePorosity,
+    pub after_ejection: StagePorosity,
+    pub tablet_height_m: f64,
+    pub tablet_radius_m: f64,
+    pub steps: u64,
+    pub simulated_time_s: f64,
+    pub dt_s: f64,
+    pub mass_scaling: f64,
+    pub time_scaling: f64,
+    pub punch_profile: SpeedProfile,
+    pub mean_punch_speed_m_per_s: f64,
+    pub ejection_settled: bool,
+}
+
+/// Result of a compaction: the time series, the summary and the final state.
+pub struct CompactionOutcome {
+    pub series: Series,
+    pub summary: CompactionSummary,
+    pub sim: Simulation,
+}
+
+/// Columns of the compaction time series.
+pub const COLUMNS: [&str; 16] = [
+    "t_s",
+    "phase",
+    "lower_punch_z_m",
+    "upper_punch_z_m",
+    "upper_punch_force_n",
+    "lower_punch_force_n",
+    "die_radial_force_n",
+    "pressure_mpa",
+    "porosity",
+    "volume_definition",
+    "coordination",
+    "mean_overlap_ratio",
+    "max_overlap_ratio",
+    "kinetic_energy_j",
+    "contacts",
+    "upper_punch_contacts",
+];
+
+/// Meaning of the `volume_definition` codes, written into the CSV header.
+pub const VOLUME_DEFINITIONS: [&str; 3] = [
+    "0 = die cross-section between the punches",
+    "1 = die cross-section up to the measured top surface (punch out of contact)",
+    "2 = cylinder of the 99th-percentile radius up to the measured top surface (die removed)",
+];
+
+/// Measures porosity of the current state for a volume definition (see
+/// [`VOLUME_DEFINITIONS`]).
+pub fn stage_porosity(
+    sim: &Simulation,
+    die_radius_m: f64,
+    definition: usize,
+    voxel_m: f64,
+) -> StagePorosity {
+    let p = &sim.particles;
+    let base = sim.walls[LOWER_PUNCH].position_m;
+    let mean_d = 2.0 * p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
+    let radius = if definition == 2 {
+        radial_extent_quantile(&p.pos, &p.radius, DVec2::ZERO, RADIUS_QUANTILE)
+    } else {
+        die_radius_m
+    };
+    let height = if definition == 0 {
+        sim.walls[UPPER_PUNCH].position_m - base
+    } else {
+        top_surface_height(
+            &p.pos,
+            &p.radius,
+            DVec2::ZERO,
+            HEIGHT_AXIS_FRACTION * radius,
+            2.0 * mean_d,
+            base,
+        )
+        .unwrap_or(0.0)
+    };
+    let region = |f: f64| Region::Cylinder {
+        center_xy: DVec2::ZERO,
+        radius_m: f * radius,
+        z0_m: base + 0.5 * (1.0 - f) * height,
+        z1_m: base + (1.0 - 0.5 * (1.0 - f)) * height,
+    };
+    StagePorosity {
+        porosity: voxel_porosity(&p.pos, &p.radius, &region(1.0), voxel_m).porosity,
+        core_porosity: voxel_porosity(&p.pos, &p.radius, &region(0.8), voxel_m).porosity,
+        height_m: height,
+        radius_m: radius,
+        volume: [
+            "between punches",
+            "in die, measured top",
+            "out of die, measured top and r99",
+        ][definition],
+    }
+}
+
+/// Runs the compaction protocol on a loose packing.
+pub fn compact(
+    setup: &Setup,
+    packing: Particles,
+    show_progress: bool,
+) -> Result<CompactionOutcome> {
+    let cfg = &setup.config;
+    let die_r = cfg.die.radius_m;
+    let area = PI * die_r * die_r;
+    let dt = cfg.numerics.dt_s;
+    let voxel = cfg.numerics.porosity_voxel_m;
+    let target_pa = cfg.compaction.target_pressure_mpa * 1e6;
+    let r_min = packing.radius.iter().copied().fold(f64::INFINITY, f64::min);
+    let top = packing
+        .pos
+        .iter()
+        .zip(&packing.radius)
+        .map(|(p, r)| p.z + r)
+        .fold(0.0, f64::max);
+    let dense_height = packing.sphere_volume_m3() / area;
+    if top <= dense_height {
+        return Err(Error::Run(format!(
+            "packing top {top:e} m is not above the fully dense height {dense_height:e} m"
+        )));
+    }
+    let profile = PunchProfile {
+        kind: cfg.compaction.profile,
+        mean_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
+        stroke_time_s: (top - dense_height) / cfg.compaction.mean_speed_m_per_s,
+    };
+    let mut walls = die_walls(die_r, top);
+    walls[UPPER_PUNCH].enabled = true;
+    let params = crate::protocol::sim_params(setup, r_min);
+    let mut sim = Simulation::new(packing, walls, setup.pairs.clone(), params);
+
+    let output_every = ((cfg.numerics.output_interval_s / dt).round() as u64).max(1);
+    let mut series = Series::new(&COLUMNS);
+    let mut phase = Phase::Loading;
+    let mut phase_start = 0.0;
+    let mut turn_time = 0.0;
+    let mut peak_pressure = 0.0f64;
+    let mut at_peak = None;
+    let mut after_unloading = None;
+    let estimate = (profile.stroke_time_s * 1.3 / dt) as u64
+        + (cfg.compaction.ejection_min_time_s / dt) as u64;
+    let progress = Progress::new("compaction", estimate, show_progress);
+    let ejection_settled;
+
+    loop {
+        let t_phase = sim.time_s - phase_start;
+        sim.walls[UPPER_PUNCH].velocity_m_per_s = match phase {
+            Phase::Loading => -profile.speed(t_phase),
+            Phase::Unloading => profile.speed(turn_time - t_phase),
+            Phase::Ejection => 0.0,
+        };
+        sim.step();
+        let pressure = sim.wall_totals.force[UPPER_PUNCH].z / area;
+        let mut record = sim.steps.is_multiple_of(output_every);
+        match phase {
+            Phase::Loading => {
+                peak_pressure = peak_pressure.max(pressure);
+                if pressure >= target_pa {
+                    at_peak = Some((sim.time_s, stage_porosity(&sim, die_r, 0, voxel)));
+                    phase = Phase::Unloading;
+                    turn_time = t_phase;
+                    phase_start = sim.time_s;
+                    record = true;
+                } else if sim.walls[UPPER_PUNCH].position_m < DENSE_HEIGHT_LIMIT * dense_height {
+                    return Err(Error::Run(format!(
+                        "target pressure {} MPa not reached: the punch passed {DENSE_HEIGHT_LIMIT} × the \
+                         fully dense height at {:.1} MPa",
+                        cfg.compaction.target_pressure_mpa,
+                        pressure / 1e6
+                    )));
+                }
+            }
+            Phase::Unloading => {
+                if sim.wall_totals.contacts[UPPER_PUNCH] == 0 {
+                    after_unloading = Some(stage_porosity(&sim, die_r, 1, voxel));
+                    // Ejection: remove the punch and the die wall at once.
+                    sim.walls[UPPER_PUNCH].enabled = false;
+                    sim.walls[UPPER_PUNCH].velocity_m_per_s = 0.0;
+                    sim.walls[DIE_WALL].enabled = false;
+                    phase = Phase::Ejection;
+                    phase_start = sim.time_s;
+                    record = true;
+                }
+            }
+            Phase::Ejection => {}
+        }
+        if record {
+            if let Some(i) = sim.first_non_finite() {
+                return Err(Error::Run(format!(
+                    "particle {i} has a non-finite state at t = {:e} s (step {})",
+                    sim.time_s, sim.steps
+                )));
+            }
+            let d = sim.diagnostics();
+            let definition = match phase {
+                Phase::Loading => 0,
+                Phase::Unloading if sim.wall_totals.contacts[UPPER_PUNCH] > 0 => 0,
+                Phase::Unloading => 1,
+                Phase::Ejection => 2,
+            };
+            let porosity = stage_porosity(&sim, die_r, definition, voxel).porosity;
+            let w = &sim.wall_totals;
+            series.push(vec![
+                sim.time_s,
+                phase as u8 as f64,
+                sim.walls[LOWER_PUNCH].position_m,
+                sim.walls[UPPER_PUNCH].position_m,
+                w.force[UPPER_PUNCH].z,
+                -w.force[LOWER_PUNCH].z,
+                w.die_radial_n,
+                pressure / 1e6,
+                porosity,
+                definition as f64,
+                d.coordination,
+                d.mean_overlap_ratio,
+                d.max_overlap_ratio,
+                d.kinetic_energy_j,
+                d.contacts as f64,
+                w.contacts[UPPER_PUNCH] as f64,
+            ]);
+            progress.update(sim.steps, || {
+                format!(
+                    "{phase:?} t = {:.3e} s, {:.1} MPa, porosity {porosity:.3}",
+                    sim.time_s,
+                    pressure / 1e6
+                )
+            });
+            if phase == Phase::Ejection {
+                let t_ej = sim.time_s - phase_start;
+                let settled = t_ej >= cfg.compaction.ejection_min_time_s
+                    && d.rms_speed_m_per_s < cfg.compaction.settled_rms_speed_m_per_s;
+                if settled || t_ej >= cfg.compaction.ejection_max_time_s {
+                    ejection_settled = settled;
+                    break;
+                }
+            }
+        }
+    }
+    progress.finish();
+    let after_ejection = stage_porosity(&sim, die_r, 2, voxel);
+    let (time_at_peak, at_peak) = at_peak.expect("loading ends at the peak");
+    let summary = CompactionSummary {
+        peak_pressure_mpa: peak_pressure / 1e6,
+        target_pressure_mpa: cfg.compaction.target_pressure_mpa,
+        time_at_peak_s: time_at_peak,
+        at_peak,
+        after_unloading: after_unloading.expect("unloading ends before ejection"),
+        after_ejection,
+        tablet_height_m: after_ejection.height_m,
+        tablet_radius_m: after_ejection.radius_m,
+        steps: sim.steps,
+        simulated_time_s: sim.time_s,
+        dt_s: dt,
+        mass_scaling: cfg.numerics.mass_scaling,
+        time_scaling: cfg.numerics.time_scaling,
+        punch_profile: cfg.compaction.profile,
+        mean_punch_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
+        ejection_settled,
+    };
+    Ok(CompactionOutcome {
+        series,
+        summary,
+        sim,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sinusoidal_profile_has_the_configured_mean_over_the_stroke() {
+        let p = PunchProfile {
+            kind: SpeedProfile::Sinusoidal,
+            mean_speed_m_per_s: 0.026,
+            stroke_time_s: 0.05,
+        };
+        let n = 100_000;
+        let mean: f64 = (0..n)
+            .map(|i| p.speed((i as f64 + 0.5) / n as f64 * 0.05))
+            .sum::<f64>()
+            / n as f64;
+        // The floor adds at most SPEED_FLOOR_FRACTION² of the mean near the ends.
+        assert!((mean / 0.026 - 1.0).abs() < 1e-3, "{mean}");
+        assert!((p.speed(0.025) - 0.5 * PI * 0.026).abs() < 1e-12);
+        assert_eq!(p.speed(0.0), SPEED_FLOOR_FRACTION * 0.026);
+        let c = PunchProfile {
+            kind: SpeedProfile::Constant,
+            ..p
+        };
+        assert_eq!(c.speed(0.3), 0.026);
+    }
+}

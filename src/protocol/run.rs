@@ -1,0 +1,131 @@
+//! The whole-run driver behind `tabletdem run` and `tabletdem compact`: packing (generated
+//! or imported), compaction with unloading and ejection, and the output files.
+//!
+//! All input is read and checked before the output directory is created, so bad input
+//! leaves nothing behind; every file is written atomically.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::config::{Material, Setup};
+use crate::engine::state::Particles;
+use crate::error::{Error, Result};
+use crate::io::packing::{read_packing, write_packing};
+use crate::io::{prepare_output_dir, write_atomic, write_json};
+use crate::physics::timestep::StepCheck;
+use crate::protocol::compaction::{compact, CompactionSummary, VOLUME_DEFINITIONS};
+use crate::protocol::packing::{
+    from_packed, generate_packing, measure_packing, to_packed, PackingReport,
+};
+
+/// Options of a run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub output: PathBuf,
+    pub force: bool,
+    pub progress: bool,
+    /// Import this packing instead of the config's `packing.file` or a generated one.
+    pub packing_file: Option<PathBuf>,
+}
+
+/// `summary.json` of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    pub name: String,
+    pub tabletdem_version: &'static str,
+    pub backend: &'static str,
+    pub materials: Vec<Material>,
+    pub counts: Vec<u64>,
+    pub critical_time_step_s: f64,
+    pub dt_over_tc: f64,
+    pub packing: PackingReport,
+    pub compaction: CompactionSummary,
+}
+
+/// The loose packing for a run: imported when a file is named, generated otherwise.
+pub fn obtain_packing(
+    setup: &Setup,
+    file: Option<&Path>,
+    progress: bool,
+) -> Result<(Particles, PackingReport)> {
+    let file = file.or(setup.config.packing.file.as_deref());
+    match file {
+        Some(path) => {
+            let spheres = read_packing(path)?;
+            let particles = from_packed(&spheres, setup, &path.display().to_string())?;
+            let report = measure_packing(&particles, setup.config.die.radius_m);
+            Ok((particles, report))
+        }
+        None => generate_packing(setup, progress),
+    }
+}
+
+/// A line warning about the time step, if it deserves one.
+pub fn dt_warning(setup: &Setup) -> Option<String> {
+    match setup.dt_check {
+        StepCheck::Warn { fraction } => Some(format!(
+            "warning: numerics.dt_s = {:e} is {fraction:.2}·tc (tc = {:.3e} s for the smallest sphere): \
+             stable, but above the recommended 0.2·tc",
+            setup.config.numerics.dt_s, setup.tc_s
+        )),
+        _ => None,
+    }
+}
+
+/// Packing → compaction → ejection, writing `packing.csv`, `compaction.csv`,
+/// `summary.json` and `config.toml` into `opts.output`.
+pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
+    // Read every input before touching the output directory.
+    if let Some(p) = opts.packing_file.as_deref() {
+        read_packing(p)?;
+    }
+    prepare_output_dir(&opts.output, opts.force)?;
+    let (packing, packing_report) =
+        obtain_packing(setup, opts.packing_file.as_deref(), opts.progress)?;
+    write_packing(
+        &opts.output.join("packing.csv"),
+        &to_packed(&packing, setup),
+    )?;
+    let outcome = compact(setup, packing, opts.progress)?;
+    let cfg = &setup.config;
+    let mut header = vec![
+        format!(
+            "tabletdem {} compaction of {:?}",
+            env!("CARGO_PKG_VERSION"),
+            cfg.name
+        ),
+        format!(
+            "dt_s = {:e}, mass_scaling = {}, time_scaling = {}, punch {:?} at mean {} m/s",
+            cfg.numerics.dt_s,
+            cfg.numerics.mass_scaling,
+            cfg.numerics.time_scaling,
+            cfg.compaction.profile,
+            cfg.compaction.mean_speed_m_per_s
+        ),
+        "phase: 0 = loading, 1 = unloading, 2 = ejection (die removed)".to_string(),
+    ];
+    header.extend(
+        VOLUME_DEFINITIONS
+            .iter()
+            .map(|d| format!("volume_definition {d}")),
+    );
+    outcome
+        .series
+        .write(&opts.output.join("compaction.csv"), &header)?;
+    let toml = toml::to_string(cfg).map_err(|e| Error::Run(e.to_string()))?;
+    write_atomic(&opts.output.join("config.toml"), toml.as_bytes())?;
+    let summary = RunSummary {
+        name: cfg.name.clone(),
+        tabletdem_version: env!("CARGO_PKG_VERSION"),
+        backend: "cpu",
+        materials: setup.materials.clone(),
+        counts: setup.counts.clone(),
+        critical_time_step_s: setup.tc_s,
+        dt_over_tc: cfg.numerics.dt_s / setup.tc_s,
+        packing: packing_report,
+        compaction: outcome.summary,
+    };
+    write_json(&opts.output.join("summary.json"), &summary)?;
+    Ok(summary)
+}
