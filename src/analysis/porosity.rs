@@ -1,9 +1,9 @@
 //! Voxel porosity (article Eq. 13, SPEC §10.1): the fraction of voxel centres of a region
 //! that lie inside no sphere.
 //!
-//! Rows of voxels along x are filled analytically: for a row at (y, z) each sphere covers
-//! the chord x ∈ [xc − w, xc + w], w = sqrt(r² − dy² − dz²), so a row costs one bit-range
-//! fill per sphere crossing it rather than one test per voxel and sphere.
+//! Rows of voxels along x are filled analytically: on the row at (y, z) a sphere covers the
+//! chord x ∈ [xc − w, xc + w], w = sqrt(r² − dy² − dz²), so the cost is one bit-range fill
+//! per chord rather than one test per voxel and sphere.
 
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
@@ -91,13 +91,21 @@ pub struct Porosity {
 }
 
 /// Porosity of `region` for spheres at `pos` with radii `radius`, voxel edge `voxel_m`.
+///
+/// Layer by layer (one z per voxel layer, in parallel): each sphere crossing the layer
+/// covers a disc; each voxel row of the disc gets the sphere's chord set in a bitmap; then
+/// the bits inside the region's span of each row are counted. The work is one bit-range
+/// fill per (sphere, row) chord.
 pub fn voxel_porosity(pos: &[DVec3], radius: &[f64], region: &Region, voxel_m: f64) -> Porosity {
     let h = voxel_m;
     let (lo, hi) = region.bounds();
     let n = |a: f64, b: f64| (((b - a) / h).ceil() as usize).max(1);
     let (nx, ny, nz) = (n(lo.x, hi.x), n(lo.y, hi.y), n(lo.z, hi.z));
+    let centre = |o: f64, i: usize| o + (i as f64 + 0.5) * h;
+    // Voxel index (fractional) whose centre is at coordinate v: centres at o + (i + ½)h.
+    let index_of = |v: f64, o: f64| (v - o) / h - 0.5;
 
-    // Spheres touching the region's box, binned on (y, z) by the cells their extent covers.
+    // Spheres touching the region's box, binned along z by the bins their extent covers.
     let candidates: Vec<usize> = (0..pos.len())
         .filter(|&i| {
             let (p, r) = (pos[i], radius[i]);
@@ -115,63 +123,67 @@ pub fn voxel_porosity(pos: &[DVec3], radius: &[f64], region: &Region, voxel_m: f
         candidates.iter().map(|&i| radius[i]).sum::<f64>() / candidates.len() as f64
     };
     let bin = mean_r.max(h);
-    let nby = ((hi.y - lo.y) / bin).floor() as usize + 1;
     let nbz = ((hi.z - lo.z) / bin).floor() as usize + 1;
-    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); nby * nbz];
-    let cell =
-        |v: f64, o: f64, nmax: usize| (((v - o) / bin).floor().max(0.0) as usize).min(nmax - 1);
+    let zbin = |v: f64| (((v - lo.z) / bin).floor().max(0.0) as usize).min(nbz - 1);
+    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); nbz];
     for &i in &candidates {
         let (p, r) = (pos[i], radius[i]);
-        for bz in cell(p.z - r, lo.z, nbz)..=cell(p.z + r, lo.z, nbz) {
-            for by in cell(p.y - r, lo.y, nby)..=cell(p.y + r, lo.y, nby) {
-                bins[by + nby * bz].push(i as u32);
-            }
+        for b in zbin(p.z - r)..=zbin(p.z + r) {
+            bins[b].push(i as u32);
         }
     }
 
     let words = nx.div_ceil(64);
-    let index_of = |x: f64| (x - lo.x) / h - 0.5; // voxel i has its centre at lo.x + (i + ½)h
     let (total, void): (u64, u64) = (0..nz)
         .into_par_iter()
         .map(|k| {
-            let z = lo.z + (k as f64 + 0.5) * h;
-            let mut bits = vec![0u64; words];
-            let (mut total, mut void) = (0u64, 0u64);
-            for j in 0..ny {
-                let y = lo.y + (j as f64 + 0.5) * h;
-                let Some((x0, x1)) = region.row_span(y, z) else {
-                    continue;
-                };
-                let i_lo = index_of(x0).ceil().max(0.0) as i64;
-                let i_hi = (index_of(x1).floor() as i64).min(nx as i64 - 1);
-                if i_hi < i_lo {
+            let z = centre(lo.z, k);
+            // The region's voxel span of every row of this layer.
+            let spans: Vec<Option<(usize, usize)>> = (0..ny)
+                .map(|j| {
+                    let (x0, x1) = region.row_span(centre(lo.y, j), z)?;
+                    let a = ceil_i64(index_of(x0, lo.x)).max(0);
+                    let b = floor_i64(index_of(x1, lo.x)).min(nx as i64 - 1);
+                    (a <= b).then_some((a as usize, b as usize))
+                })
+                .collect();
+            if spans.iter().all(Option::is_none) {
+                return (0, 0);
+            }
+            let mut bits = vec![0u64; ny * words];
+            for &s in &bins[zbin(z)] {
+                let s = s as usize;
+                let (p, r) = (pos[s], radius[s]);
+                let dz = z - p.z;
+                let disc2 = r * r - dz * dz;
+                if disc2 <= 0.0 {
                     continue;
                 }
-                let (i_lo, i_hi) = (i_lo as usize, i_hi as usize);
-                bits.iter_mut().for_each(|w| *w = 0);
-                let b = cell(y, lo.y, nby) + nby * cell(z, lo.z, nbz);
-                for &s in &bins[b] {
-                    let s = s as usize;
-                    let (p, r) = (pos[s], radius[s]);
-                    let (dy, dz) = (y - p.y, z - p.z);
-                    let w2 = r * r - dy * dy - dz * dz;
+                let disc = disc2.sqrt();
+                let j0 = ceil_i64(index_of(p.y - disc, lo.y)).max(0);
+                let j1 = floor_i64(index_of(p.y + disc, lo.y)).min(ny as i64 - 1);
+                for j in j0..=j1 {
+                    let dy = centre(lo.y, j as usize) - p.y;
+                    let w2 = disc2 - dy * dy;
                     if w2 <= 0.0 {
                         continue;
                     }
                     let w = w2.sqrt();
-                    let a = (index_of(p.x - w).ceil().max(0.0) as usize).max(i_lo);
-                    let e = index_of(p.x + w).floor();
-                    if e < 0.0 {
-                        continue;
-                    }
-                    let e = (e as usize).min(i_hi);
+                    let a = ceil_i64(index_of(p.x - w, lo.x)).max(0);
+                    let e = floor_i64(index_of(p.x + w, lo.x)).min(nx as i64 - 1);
                     if a <= e {
-                        set_bits(&mut bits, a, e);
+                        let row = j as usize * words;
+                        set_bits(&mut bits[row..row + words], a as usize, e as usize);
                     }
                 }
-                let n = (i_hi - i_lo + 1) as u64;
-                total += n;
-                void += n - count_bits(&bits, i_lo, i_hi);
+            }
+            let (mut total, mut void) = (0u64, 0u64);
+            for (j, span) in spans.iter().enumerate() {
+                if let Some((a, b)) = *span {
+                    let n = (b - a + 1) as u64;
+                    total += n;
+                    void += n - count_bits(&bits[j * words..(j + 1) * words], a, b);
+                }
             }
             (total, void)
         })
@@ -186,6 +198,18 @@ pub fn voxel_porosity(pos: &[DVec3], radius: &[f64], region: &Region, voxel_m: f
         void_voxels: void,
         voxel_m: h,
     }
+}
+
+/// ⌊x⌋ without a libm call (x well inside the i64 range).
+fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    i - ((i as f64) > x) as i64
+}
+
+/// ⌈x⌉ without a libm call.
+fn ceil_i64(x: f64) -> i64 {
+    let i = x as i64;
+    i + ((i as f64) < x) as i64
 }
 
 /// Sets bits a..=b.
@@ -243,6 +267,14 @@ mod tests {
 
     fn sphere_volume(r: f64) -> f64 {
         4.0 / 3.0 * PI * r.powi(3)
+    }
+
+    #[test]
+    fn integer_floor_and_ceil() {
+        for x in [-2.5, -2.0, -0.1, 0.0, 0.1, 1.0, 1.9, 7.0] {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+            assert_eq!(ceil_i64(x), x.ceil() as i64, "{x}");
+        }
     }
 
     #[test]

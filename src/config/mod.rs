@@ -218,7 +218,7 @@ impl Default for PackingSpec {
     fn default() -> Self {
         PackingSpec {
             file: None,
-            insertion_solid_fraction: 0.3,
+            insertion_solid_fraction: 0.35,
             impact_overlap_fraction: 0.1,
             weight_overlap_fraction: 0.005,
             settle_local_damping: 0.5,
@@ -253,9 +253,17 @@ pub struct CompactionSpec {
     /// Longest relaxation after the die is removed (s).
     #[serde(default = "default_eject_max")]
     pub ejection_max_time_s: f64,
-    /// Ejection ends once the rms particle speed is below this (m/s).
+    /// Ejection ends once the 99th-percentile particle speed is below this (m/s).
     #[serde(default = "default_settle_speed")]
-    pub settled_rms_speed_m_per_s: f64,
+    pub settled_speed_m_per_s: f64,
+    /// End of the planned punch stroke, as a fraction of the height of the sphere volume
+    /// spread over the die cross-section (the sinusoid is planned over this stroke).
+    #[serde(default = "default_stroke_end")]
+    pub stroke_end_over_dense_height: f64,
+}
+
+fn default_stroke_end() -> f64 {
+    0.5
 }
 
 fn default_speed() -> f64 {
@@ -344,19 +352,19 @@ impl Config {
     /// Parses TOML text; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Config> {
         toml::from_str(text).map_err(|e| {
-            let location = e
+            let (location, context) = e
                 .span()
                 .map(|s| {
                     let before = &text[..s.start.min(text.len())];
                     let line = before.matches('\n').count() + 1;
                     let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-                    format!(":{line}:{col}")
+                    (format!(":{line}:{col}"), key_context(before))
                 })
                 .unwrap_or_default();
             Error::Parse {
                 path: origin.to_string(),
                 location,
-                message: e.message().replace('\n', " ").trim().to_string(),
+                message: format!("{context}{}", e.message().replace('\n', " ").trim()),
             }
         })
     }
@@ -472,10 +480,7 @@ impl Config {
                 ),
             ));
         }
-        positive(
-            "compaction.settled_rms_speed_m_per_s",
-            k.settled_rms_speed_m_per_s,
-        )?;
+        positive("compaction.settled_speed_m_per_s", k.settled_speed_m_per_s)?;
 
         let n = &self.numerics;
         positive("numerics.dt_s", n.dt_s)?;
@@ -750,6 +755,32 @@ impl Config {
         }
         Ok((materials, counts))
     }
+}
+
+/// "field `key` in [table]: " for the value that starts right after `before`, so that a
+/// type error names its field (toml reports only the span).
+fn key_context(before: &str) -> String {
+    let line = before.rsplit('\n').next().unwrap_or("");
+    let Some(eq) = line.rfind('=') else {
+        return String::new();
+    };
+    let key = line[..eq]
+        .trim()
+        .rsplit(|c: char| c == '{' || c == ',' || c.is_whitespace())
+        .next()
+        .unwrap_or("")
+        .trim_matches('"');
+    if key.is_empty() {
+        return String::new();
+    }
+    let table = before
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('['))
+        .map(|l| format!(" in {l}"))
+        .unwrap_or_default();
+    format!("field `{key}`{table}: ")
 }
 
 /// Largest particle count a configuration may ask for (u32 ids, headroom for the GPU).

@@ -32,8 +32,8 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     write_atomic(path, format!("{text}\n").as_bytes())
 }
 
-/// Prepares an output directory: refuses a non-empty one unless `force`.
-pub fn prepare_output_dir(dir: &Path, force: bool) -> Result<()> {
+/// Checks that `dir` may receive a run's outputs: absent, empty, or `force`.
+pub fn check_output_dir(dir: &Path, force: bool) -> Result<()> {
     if dir.exists() {
         let non_empty = std::fs::read_dir(dir)
             .map_err(|e| Error::io("read", dir, e))?
@@ -43,5 +43,11 @@ pub fn prepare_output_dir(dir: &Path, force: bool) -> Result<()> {
             return Err(Error::OutputExists(dir.to_path_buf()));
         }
     }
+    Ok(())
+}
+
+/// Checks and creates an output directory (see [`check_output_dir`]).
+pub fn prepare_output_dir(dir: &Path, force: bool) -> Result<()> {
+    check_output_dir(dir, force)?;
     std::fs::create_dir_all(dir).map_err(|e| Error::io("create", dir, e))
 }

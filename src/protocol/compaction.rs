@@ -23,9 +23,6 @@ pub const SPEED_FLOOR_FRACTION: f64 = 0.02;
 pub const RADIUS_QUANTILE: f64 = 0.99;
 /// The top surface is averaged over cells within this fraction of the radius (SPEC §9).
 pub const HEIGHT_AXIS_FRACTION: f64 = 0.5;
-/// The punch may not pass this fraction of the fully dense height without reaching the
-/// target pressure.
-const DENSE_HEIGHT_LIMIT: f64 = 0.5;
 
 /// Phase of the compaction protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -46,8 +43,8 @@ pub struct PunchProfile {
 
 impl PunchProfile {
     /// Speed (m/s, ≥ 0) at time `t_s` since the start of loading. The sinusoidal profile is
-    /// (π/2)·v̄·sin(πt/T): its mean over the planned stroke T is v̄, and the planned stroke
-    /// ends at the fully dense height, so the punch slows towards its turning point.
+    /// (π/2)·v̄·sin(πt/T): its mean over the planned stroke T is v̄; the punch slows towards
+    /// the end of the planned stroke, as a press does towards its bottom dead centre.
     pub fn speed(&self, t_s: f64) -> f64 {
         let v = self.mean_speed_m_per_s;
         let raw = match self.kind {
@@ -88,6 +85,8 @@ pub struct CompactionSummary {
     pub tablet_height_m: f64,
     pub tablet_radius_m: f64,
     pub steps: u64,
+    /// Neighbour-list builds over the run.
+    pub neighbour_builds: u64,
     pub simulated_time_s: f64,
     pub dt_s: f64,
     pub mass_scaling: f64,
@@ -131,14 +130,8 @@ pub const VOLUME_DEFINITIONS: [&str; 3] = [
     "2 = cylinder of the 99th-percentile radius up to the measured top surface (die removed)",
 ];
 
-/// Measures porosity of the current state for a volume definition (see
-/// [`VOLUME_DEFINITIONS`]).
-pub fn stage_porosity(
-    sim: &Simulation,
-    die_radius_m: f64,
-    definition: usize,
-    voxel_m: f64,
-) -> StagePorosity {
+/// Radius and height of the volume of a definition (see [`VOLUME_DEFINITIONS`]).
+fn stage_volume(sim: &Simulation, die_radius_m: f64, definition: usize) -> (f64, f64) {
     let p = &sim.particles;
     let base = sim.walls[LOWER_PUNCH].position_m;
     let mean_d = 2.0 * p.radius.iter().sum::<f64>() / p.len().max(1) as f64;
@@ -160,12 +153,40 @@ pub fn stage_porosity(
         )
         .unwrap_or(0.0)
     };
-    let region = |f: f64| Region::Cylinder {
+    (radius, height)
+}
+
+/// Region of a volume: the fraction `f` of its radius and the middle fraction `f` of its
+/// height.
+fn stage_region(sim: &Simulation, radius: f64, height: f64, f: f64) -> Region {
+    let base = sim.walls[LOWER_PUNCH].position_m;
+    Region::Cylinder {
         center_xy: DVec2::ZERO,
         radius_m: f * radius,
         z0_m: base + 0.5 * (1.0 - f) * height,
         z1_m: base + (1.0 - 0.5 * (1.0 - f)) * height,
-    };
+    }
+}
+
+/// Porosity of the whole volume of a definition, for the time series.
+fn series_porosity(sim: &Simulation, die_radius_m: f64, definition: usize, voxel_m: f64) -> f64 {
+    let p = &sim.particles;
+    let (radius, height) = stage_volume(sim, die_radius_m, definition);
+    let region = stage_region(sim, radius, height, 1.0);
+    voxel_porosity(&p.pos, &p.radius, &region, voxel_m).porosity
+}
+
+/// Porosity of the whole volume and of its core for a volume definition (see
+/// [`VOLUME_DEFINITIONS`]).
+pub fn stage_porosity(
+    sim: &Simulation,
+    die_radius_m: f64,
+    definition: usize,
+    voxel_m: f64,
+) -> StagePorosity {
+    let p = &sim.particles;
+    let (radius, height) = stage_volume(sim, die_radius_m, definition);
+    let region = |f: f64| stage_region(sim, radius, height, f);
     StagePorosity {
         porosity: voxel_porosity(&p.pos, &p.radius, &region(1.0), voxel_m).porosity,
         core_porosity: voxel_porosity(&p.pos, &p.radius, &region(0.8), voxel_m).porosity,
@@ -198,16 +219,19 @@ pub fn compact(
         .zip(&packing.radius)
         .map(|(p, r)| p.z + r)
         .fold(0.0, f64::max);
-    let dense_height = packing.sphere_volume_m3() / area;
-    if top <= dense_height {
+    // The planned stroke ends below the height of the sphere volume spread over the die
+    // (overlaps let the punch pass it); the force control turns the punch before the end.
+    let stroke_end =
+        cfg.compaction.stroke_end_over_dense_height * packing.sphere_volume_m3() / area;
+    if top <= stroke_end {
         return Err(Error::Run(format!(
-            "packing top {top:e} m is not above the fully dense height {dense_height:e} m"
+            "packing top {top:e} m is not above the planned stroke end {stroke_end:e} m"
         )));
     }
     let profile = PunchProfile {
         kind: cfg.compaction.profile,
         mean_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
-        stroke_time_s: (top - dense_height) / cfg.compaction.mean_speed_m_per_s,
+        stroke_time_s: (top - stroke_end) / cfg.compaction.mean_speed_m_per_s,
     };
     let mut walls = die_walls(die_r, top);
     walls[UPPER_PUNCH].enabled = true;
@@ -246,11 +270,12 @@ pub fn compact(
                     turn_time = t_phase;
                     phase_start = sim.time_s;
                     record = true;
-                } else if sim.walls[UPPER_PUNCH].position_m < DENSE_HEIGHT_LIMIT * dense_height {
+                } else if sim.walls[UPPER_PUNCH].position_m <= stroke_end {
                     return Err(Error::Run(format!(
-                        "target pressure {} MPa not reached: the punch passed {DENSE_HEIGHT_LIMIT} × the \
-                         fully dense height at {:.1} MPa",
+                        "target pressure {} MPa not reached by the end of the planned stroke \
+                         (compaction.stroke_end_over_dense_height = {}): {:.1} MPa there",
                         cfg.compaction.target_pressure_mpa,
+                        cfg.compaction.stroke_end_over_dense_height,
                         pressure / 1e6
                     )));
                 }
@@ -283,7 +308,7 @@ pub fn compact(
                 Phase::Unloading => 1,
                 Phase::Ejection => 2,
             };
-            let porosity = stage_porosity(&sim, die_r, definition, voxel).porosity;
+            let porosity = series_porosity(&sim, die_r, definition, voxel);
             let w = &sim.wall_totals;
             series.push(vec![
                 sim.time_s,
@@ -313,7 +338,7 @@ pub fn compact(
             if phase == Phase::Ejection {
                 let t_ej = sim.time_s - phase_start;
                 let settled = t_ej >= cfg.compaction.ejection_min_time_s
-                    && d.rms_speed_m_per_s < cfg.compaction.settled_rms_speed_m_per_s;
+                    && d.p99_speed_m_per_s < cfg.compaction.settled_speed_m_per_s;
                 if settled || t_ej >= cfg.compaction.ejection_max_time_s {
                     ejection_settled = settled;
                     break;
@@ -334,6 +359,7 @@ pub fn compact(
         tablet_height_m: after_ejection.height_m,
         tablet_radius_m: after_ejection.radius_m,
         steps: sim.steps,
+        neighbour_builds: sim.neighbours.builds,
         simulated_time_s: sim.time_s,
         dt_s: dt,
         mass_scaling: cfg.numerics.mass_scaling,

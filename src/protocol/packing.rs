@@ -162,7 +162,9 @@ pub fn generate_packing(setup: &Setup, show_progress: bool) -> Result<(Particles
         .zip(&particles.radius)
         .map(|(p, r)| p.z + r)
         .fold(0.0, f64::max);
-    let fall_time = column_top / terminal;
+    // The top spheres fall from the column top to about the fill height at ≤ the terminal
+    // speed; rest is not checked before half that time.
+    let fall_time = 0.5 * (column_top - fill_estimate).max(0.0) / terminal;
 
     let mut params = crate::protocol::sim_params(setup, r_min);
     params.dt_s = dt;
@@ -172,7 +174,7 @@ pub fn generate_packing(setup: &Setup, show_progress: bool) -> Result<(Particles
     params.drag_rate_per_s = drag;
     let walls = die_walls(die_r, column_top);
     let mut sim = Simulation::new(particles, walls, setup.pairs.clone(), params);
-    let progress = Progress::new("settling", (2.0 * fall_time / dt) as u64, show_progress);
+    let progress = Progress::new("settling", (4.0 * fall_time / dt) as u64, show_progress);
     loop {
         for _ in 0..CHECK_INTERVAL {
             sim.step();

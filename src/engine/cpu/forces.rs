@@ -68,6 +68,14 @@ fn particle_forces(
         let i_is_a = p.id[i] < p.id[j];
         let (a, b) = if i_is_a { (i, j) } else { (j, i) };
         let rel = p.pos[b] - p.pos[a];
+        let reach = p.radius[a] + p.radius[b];
+        if rel.length_squared() > reach * reach {
+            // A candidate out of contact: no force, and any history is deleted.
+            if e.history.active {
+                e.history = ContactHistory::default();
+            }
+            continue;
+        }
         let params_ab = pairs.pair(p.material[a], p.material[b]);
         if let Some(c) = pair_contact(
             rel,

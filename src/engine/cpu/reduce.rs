@@ -58,6 +58,8 @@ pub struct Diagnostics {
     /// Root-mean-square particle speed (m/s).
     pub rms_speed_m_per_s: f64,
     pub max_speed_m_per_s: f64,
+    /// 99th percentile of the particle speeds (m/s): ignores the few spheres knocked off.
+    pub p99_speed_m_per_s: f64,
     /// Particle–particle contacts (δ ≥ 0), each counted once.
     pub contacts: u64,
     /// Mean particle–particle contacts per particle, 2·contacts/N.
@@ -103,6 +105,10 @@ pub fn diagnostics(particles: &Particles, list: &NeighbourList) -> Diagnostics {
     let mut d = Diagnostics::default();
     let mut v2sum = 0.0;
     let mut ratio_sum = 0.0;
+    let mut speeds: Vec<f64> = per.iter().map(|p| p.2).collect();
+    let k = ((0.99 * (n - 1) as f64).round() as usize).min(n - 1);
+    speeds.select_nth_unstable_by(k, f64::total_cmp);
+    d.p99_speed_m_per_s = speeds[k];
     for (ke, v2, speed, count, sum, max) in per {
         d.kinetic_energy_j += ke;
         v2sum += v2;

@@ -1,0 +1,183 @@
+//! The command line: bad input gives one clear line naming the field and a non-zero exit,
+//! and leaves no output behind.
+
+use std::path::Path;
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_tabletdem");
+
+const GOOD: &str = r#"
+name = "t"
+[formulation]
+components = [{ material = "PH101", count = 50 }]
+[die]
+radius_m = 0.3e-3
+[compaction]
+target_pressure_mpa = 50
+"#;
+
+/// Runs `compact` on `config` with extra args; returns (exit code, stderr).
+fn compact(dir: &Path, config: &str, extra: &[&str]) -> (i32, String) {
+    let cfg = dir.join("c.toml");
+    std::fs::write(&cfg, config).unwrap();
+    let out = dir.join("out");
+    let o = Command::new(BIN)
+        .arg("compact")
+        .arg(&cfg)
+        .arg("--output")
+        .arg(&out)
+        .arg("--quiet")
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(!out.exists(), "bad input must leave no output directory");
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn malformed_configs_and_inputs_are_refused_with_one_line_naming_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad_packing = dir.path().join("bad.csv");
+    std::fs::write(
+        &bad_packing,
+        "id,x,y,z,r,material\n0,0,0,1e-4,-4e-5,PH101\n",
+    )
+    .unwrap();
+    let bad_packing = bad_packing.display().to_string();
+    let cases: Vec<(String, Vec<&str>, &str)> = vec![
+        (
+            GOOD.replace("radius_m = 0.3e-3", "radius_m = 0.3e-3\nbogus = 1"),
+            vec![],
+            "unknown field `bogus`",
+        ),
+        (
+            format!("{GOOD}[contact]\nk1_n_per_m = 2e5\n"),
+            vec![],
+            "contact.kp_n_per_m",
+        ),
+        (
+            GOOD.replace("radius_m = 0.3e-3", "radius_m = -0.3e-3"),
+            vec![],
+            "die.radius_m = -0.0003",
+        ),
+        (
+            GOOD.replace("\"PH101\"", "\"X\"")
+                + "[[materials]]\nname = \"X\"\npreset = \"PH101\"\nd10_um = 90\n",
+            vec![],
+            "materials[X].d10_um = 90",
+        ),
+        (
+            format!("{GOOD}[numerics]\ndt_s = 1e-6\n"),
+            vec![],
+            "numerics.dt_s = 0.000001",
+        ),
+        (
+            GOOD.replace("\"PH101\"", "\"Lactose\""),
+            vec![],
+            "formulation.components[0].material = \"Lactose\"",
+        ),
+        (
+            GOOD.replace("[{ material = \"PH101\", count = 50 }]", "[]"),
+            vec![],
+            "formulation.components = []",
+        ),
+        (
+            GOOD.to_string(),
+            vec!["--packing", "/nonexistent/packing.csv"],
+            "cannot read packing /nonexistent/packing.csv",
+        ),
+        (
+            GOOD.to_string(),
+            vec!["--packing", bad_packing.as_str()],
+            "r = -0.00004",
+        ),
+        (
+            format!("{GOOD}[packing]\nfile = \"/nonexistent.csv\"\n"),
+            vec![],
+            "packing.file",
+        ),
+        (
+            GOOD.replace("[compaction]\ntarget_pressure_mpa = 50\n", ""),
+            vec![],
+            "missing field `compaction`",
+        ),
+        (
+            GOOD.replace("count = 50", "count = -5"),
+            vec![],
+            "field `count` in [formulation]",
+        ),
+        (
+            format!("{GOOD}[contact]\nwall_law = \"plastic\"\n"),
+            vec![],
+            "unknown variant `plastic`",
+        ),
+    ];
+    assert!(cases.len() >= 8);
+    for (config, extra, want) in &cases {
+        let (code, err) = compact(dir.path(), config, extra);
+        assert_ne!(code, 0, "{want}: must fail");
+        assert!(err.contains(want), "expected {want:?} in {err:?}");
+        assert_eq!(err.trim().lines().count(), 1, "one line: {err:?}");
+        assert!(err.starts_with("error: "), "{err:?}");
+    }
+}
+
+#[test]
+fn validate_accepts_every_shipped_config_and_help_lists_commands() {
+    let configs = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
+    for entry in std::fs::read_dir(configs).unwrap() {
+        let path = entry.unwrap().path();
+        let o = Command::new(BIN)
+            .arg("validate")
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{}: {}",
+            path.display(),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(String::from_utf8_lossy(&o.stdout).contains("valid"));
+    }
+    let o = Command::new(BIN).arg("--help").output().unwrap();
+    let help = String::from_utf8_lossy(&o.stdout);
+    for cmd in ["run", "compact", "pack", "validate"] {
+        assert!(help.contains(cmd), "{help}");
+    }
+    let o = Command::new(BIN)
+        .args(["compact", "--no-such-flag"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+}
+
+#[test]
+fn existing_output_directory_is_not_overwritten() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("keep.txt"), "mine").unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, GOOD).unwrap();
+    let o = Command::new(BIN)
+        .args([
+            "compact",
+            cfg.to_str().unwrap(),
+            "--output",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
+    assert_eq!(
+        std::fs::read_to_string(out.join("keep.txt")).unwrap(),
+        "mine"
+    );
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 1);
+}

@@ -1,0 +1,91 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use glam::DVec3;
+use tabletdem::config::{Config, Setup};
+use tabletdem::engine::state::{die_walls, Particles, SimParams, Walls};
+use tabletdem::engine::Simulation;
+use tabletdem::physics::contact::WallLaw;
+use tabletdem::physics::geometry::ContactPoint;
+use tabletdem::physics::params::{MaterialContact, PairTable};
+
+/// A setup from TOML text (panics on error: the text is the test's own).
+pub fn setup(text: &str) -> Setup {
+    Config::from_toml(text, "test").unwrap().validate().unwrap()
+}
+
+/// A small PH101 tablet: `count` spheres in a die of radius `radius_mm`, the article's
+/// contact law, mass scaling 100, punch at 0.25 m/s (dt = 1e-7 s).
+pub fn small_tablet(count: u64, radius_mm: f64, target_mpa: f64) -> Setup {
+    setup(&format!(
+        r#"
+        name = "small"
+        [formulation]
+        components = [{{ material = "PH101", count = {count} }}]
+        [die]
+        radius_m = {r}
+        [compaction]
+        mean_speed_m_per_s = 0.25
+        target_pressure_mpa = {target_mpa}
+        [numerics]
+        dt_s = 1e-7
+        mass_scaling = 100
+        output_interval_s = 1e-5
+        "#,
+        r = radius_mm * 1e-3
+    ))
+}
+
+/// One material with the given contact parameters.
+pub fn material(
+    k1: f64,
+    kp: f64,
+    kc: f64,
+    phi_f: f64,
+    ks: f64,
+    g0: f64,
+    angle: f64,
+) -> MaterialContact {
+    MaterialContact {
+        k1,
+        kp,
+        kc,
+        phi_f,
+        ks,
+        g0,
+        friction_angle_rad: angle,
+    }
+}
+
+/// Parameters without gravity or damping.
+pub fn bare_params(dt_s: f64) -> SimParams {
+    SimParams {
+        dt_s,
+        gravity: DVec3::ZERO,
+        mass_scaling: 1.0,
+        local_damping: 0.0,
+        drag_rate_per_s: 0.0,
+        wall_law: WallLaw::Elastic,
+        contact_point: ContactPoint::Radical,
+        skin_m: 5e-6,
+    }
+}
+
+/// Walls that are all switched off.
+pub fn no_walls() -> Walls {
+    let mut w = die_walls(1.0, 1.0);
+    for wall in &mut w {
+        wall.enabled = false;
+    }
+    w
+}
+
+/// A simulation of `particles` with one material.
+pub fn simulation(
+    particles: Particles,
+    walls: Walls,
+    m: MaterialContact,
+    params: SimParams,
+) -> Simulation {
+    Simulation::new(particles, walls, PairTable::new(&[m], None), params)
+}

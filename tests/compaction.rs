@@ -1,0 +1,80 @@
+//! Die compaction of a small tablet (SPEC §7) and thread-count determinism (SPEC §11).
+
+mod common;
+
+use common::*;
+use tabletdem::protocol::compaction::{compact, COLUMNS};
+use tabletdem::protocol::packing::generate_packing;
+
+fn column(series: &tabletdem::io::series::Series, name: &str) -> Vec<f64> {
+    assert!(COLUMNS.contains(&name));
+    series.column(name).unwrap()
+}
+
+#[test]
+fn small_compaction_reaches_target_and_unloads_out_of_contact() {
+    let s = small_tablet(800, 0.45, 100.0);
+    let (packing, _) = generate_packing(&s, false).unwrap();
+    let out = compact(&s, packing, false).unwrap();
+    let sum = &out.summary;
+    // Force control turns on the first step at or above the target: within one step's rise.
+    assert!(
+        sum.peak_pressure_mpa >= 100.0 && sum.peak_pressure_mpa < 101.0,
+        "{}",
+        sum.peak_pressure_mpa
+    );
+
+    let phase = column(&out.series, "phase");
+    let porosity = column(&out.series, "porosity");
+    let pressure = column(&out.series, "pressure_mpa");
+    let contacts = column(&out.series, "upper_punch_contacts");
+    let loading: Vec<f64> = porosity
+        .iter()
+        .zip(&phase)
+        .filter(|(_, ph)| **ph == 0.0)
+        .map(|(p, _)| *p)
+        .collect();
+    assert!(loading.len() > 20, "{} loading rows", loading.len());
+    for w in loading.windows(2) {
+        assert!(
+            w[1] < w[0],
+            "porosity rose while loading: {} → {}",
+            w[0],
+            w[1]
+        );
+    }
+    assert!(sum.at_peak.porosity < loading[0] - 0.2);
+    // Unloading ends with the punch out of contact; ejection follows.
+    let first_ejection = phase
+        .iter()
+        .position(|p| *p == 2.0)
+        .expect("an ejection row");
+    assert_eq!(contacts[first_ejection], 0.0);
+    assert_eq!(pressure[first_ejection], 0.0);
+    assert!(phase[..first_ejection].contains(&1.0), "an unloading row");
+    // Elastic recovery: porosity grows after the peak.
+    assert!(sum.after_unloading.porosity > sum.at_peak.porosity);
+    assert!(sum.after_ejection.porosity > 0.0 && sum.after_ejection.porosity < 0.5);
+}
+
+#[test]
+fn one_and_two_threads_give_identical_results() {
+    let s = small_tablet(300, 0.35, 60.0);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let (packing, _) = generate_packing(&s, false).unwrap();
+            compact(&s, packing, false).unwrap()
+        })
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(a.sim.particles, b.sim.particles);
+    assert_eq!(a.series.rows.len(), b.series.rows.len());
+    for (ra, rb) in a.series.rows.iter().zip(&b.series.rows) {
+        let bits = |r: &Vec<f64>| r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(ra), bits(rb));
+    }
+}
