@@ -12,7 +12,7 @@ use crate::config::{Material, Setup};
 use crate::engine::state::Particles;
 use crate::error::{Error, Result};
 use crate::io::packing::{read_packing, write_packing};
-use crate::io::{prepare_output_dir, write_atomic, write_json};
+use crate::io::{check_output_dir, prepare_output_dir, write_atomic, write_json};
 use crate::physics::timestep::StepCheck;
 use crate::protocol::compaction::{compact, CompactionSummary, VOLUME_DEFINITIONS};
 use crate::protocol::packing::{
@@ -76,13 +76,11 @@ pub fn dt_warning(setup: &Setup) -> Option<String> {
 /// Packing → compaction → ejection, writing `packing.csv`, `compaction.csv`,
 /// `summary.json` and `config.toml` into `opts.output`.
 pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
-    // Read every input before touching the output directory.
-    if let Some(p) = opts.packing_file.as_deref() {
-        read_packing(p)?;
-    }
-    prepare_output_dir(&opts.output, opts.force)?;
+    // Read every input (and make the packing) before creating the output directory.
+    check_output_dir(&opts.output, opts.force)?;
     let (packing, packing_report) =
         obtain_packing(setup, opts.packing_file.as_deref(), opts.progress)?;
+    prepare_output_dir(&opts.output, opts.force)?;
     write_packing(
         &opts.output.join("packing.csv"),
         &to_packed(&packing, setup),
