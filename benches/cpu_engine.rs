@@ -1,1 +1,116 @@
-fn main() {}
+//! CPU engine throughput on a dense compacted packing (~10,000 PH101 spheres loaded to
+//! ~100 MPa in the 1 mm die), in particle-steps per second; plus the voxel porosity and the
+//! neighbour rebuild. Results go into docs/performance.md.
+//!
+//! The dense state is built once (packing, then loading with mass scaling) and cached under
+//! target/bench-cache/; the timed steps use the article's dt = 1e-8 s without mass scaling.
+
+use std::path::PathBuf;
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use glam::{DVec2, DVec3};
+use tabletdem::analysis::porosity::{voxel_porosity, Region};
+use tabletdem::config::{Config, Setup};
+use tabletdem::engine::state::{die_walls, Particles, UPPER_PUNCH};
+use tabletdem::engine::Simulation;
+use tabletdem::io::packing::{read_packing, write_packing};
+use tabletdem::protocol::compaction::load_to_target;
+use tabletdem::protocol::packing::{generate_packing, to_packed};
+
+const N: u64 = 10_000;
+
+fn setup() -> Setup {
+    Config::from_toml(
+        &format!(
+            r#"
+            name = "bench"
+            [formulation]
+            components = [{{ material = "PH101", count = {N} }}]
+            [compaction]
+            mean_speed_m_per_s = 0.25
+            target_pressure_mpa = 100
+            [numerics]
+            dt_s = 1e-6
+            mass_scaling = 1e4
+            output_interval_s = 1e-4
+            "#
+        ),
+        "bench",
+    )
+    .and_then(|c| c.validate())
+    .expect("bench config")
+}
+
+/// The dense state: particles and the upper punch position.
+fn dense_state(setup: &Setup) -> (Particles, f64) {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/bench-cache");
+    let file = dir.join("dense-10k.csv");
+    let punch = dir.join("dense-10k.punch");
+    if let (Ok(spheres), Ok(z)) = (read_packing(&file), std::fs::read_to_string(&punch)) {
+        let mut p = Particles::default();
+        for s in &spheres {
+            p.push(s.pos, s.radius_m, 0, setup.materials[0].density_kg_per_m3);
+        }
+        if let Ok(z) = z.trim().parse() {
+            return (p, z);
+        }
+    }
+    eprintln!(
+        "building the dense 10k state (once; cached in {})",
+        dir.display()
+    );
+    let (packing, _) = generate_packing(setup, false).expect("packing");
+    let sim = load_to_target(setup, packing, false).expect("loading");
+    std::fs::create_dir_all(&dir).expect("cache dir");
+    write_packing(&file, &to_packed(&sim.particles, setup)).expect("cache");
+    let z = sim.walls[UPPER_PUNCH].position_m;
+    std::fs::write(&punch, format!("{z:e}")).expect("cache");
+    (sim.particles, z)
+}
+
+fn engine(c: &mut Criterion) {
+    let setup = setup();
+    let (particles, punch_z) = dense_state(&setup);
+    let mut params = tabletdem::protocol::sim_params(&setup, 22.5e-6);
+    params.dt_s = 1e-8;
+    params.mass_scaling = 1.0;
+    let mut walls = die_walls(setup.config.die.radius_m, punch_z);
+    walls[UPPER_PUNCH].enabled = true;
+    let mut sim = Simulation::new(particles.clone(), walls, setup.pairs.clone(), params);
+    for _ in 0..20 {
+        sim.step(); // create the contact histories
+    }
+    let d = sim.diagnostics();
+    eprintln!(
+        "dense state: {} particles, coordination {:.2}, pressure {:.1} MPa, {} list entries",
+        sim.particles.len(),
+        d.coordination,
+        sim.wall_totals.force[UPPER_PUNCH].z / (std::f64::consts::PI * 1e-6) / 1e6,
+        sim.neighbours.entries.len()
+    );
+    let mut g = c.benchmark_group("cpu_engine");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(sim.particles.len() as u64));
+    g.bench_function("step_dense_10k", |b| b.iter(|| sim.step()));
+    g.bench_function("rebuild_dense_10k", |b| b.iter(|| sim.rebuild()));
+    g.finish();
+
+    let mut g = c.benchmark_group("analysis");
+    g.sample_size(10);
+    let top = sim.walls[UPPER_PUNCH].position_m;
+    let region = Region::Cylinder {
+        center_xy: DVec2::ZERO,
+        radius_m: setup.config.die.radius_m,
+        z0_m: 0.0,
+        z1_m: top,
+    };
+    let pos: Vec<DVec3> = sim.particles.pos.clone();
+    let rad = sim.particles.radius.clone();
+    g.bench_function("voxel_porosity_2um_dense_10k", |b| {
+        b.iter(|| voxel_porosity(&pos, &rad, &region, 2e-6))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, engine);
+criterion_main!(benches);

@@ -123,9 +123,10 @@ fn print_summary(s: &RunSummary, dir: &Path) {
     let c = &s.compaction;
     println!("tablet {:?}: {} spheres", s.name, s.packing.particles);
     println!(
-        "  loose packing: fill height {:.3} mm, solid fraction {:.3}",
+        "  loose packing: fill height {:.3} mm, solid fraction {:.3} (bulk), {:.3} (fill)",
         s.packing.fill_height_m * 1e3,
-        s.packing.solid_fraction
+        s.packing.solid_fraction,
+        s.packing.fill_solid_fraction
     );
     println!(
         "  peak pressure {:.1} MPa (target {:.1})",

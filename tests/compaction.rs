@@ -13,7 +13,7 @@ fn column(series: &tabletdem::io::series::Series, name: &str) -> Vec<f64> {
 
 #[test]
 fn small_compaction_reaches_target_and_unloads_out_of_contact() {
-    let s = small_tablet(800, 0.45, 100.0);
+    let s = small_tablet(600, 0.4, 100.0);
     let (packing, _) = generate_packing(&s, false).unwrap();
     let out = compact(&s, packing, false).unwrap();
     let sum = &out.summary;
@@ -28,21 +28,29 @@ fn small_compaction_reaches_target_and_unloads_out_of_contact() {
     let porosity = column(&out.series, "porosity");
     let pressure = column(&out.series, "pressure_mpa");
     let contacts = column(&out.series, "upper_punch_contacts");
-    let loading: Vec<f64> = porosity
-        .iter()
-        .zip(&phase)
-        .filter(|(_, ph)| **ph == 0.0)
-        .map(|(p, _)| *p)
-        .collect();
+    let punch = column(&out.series, "upper_punch_z_m");
+    // Porosity falls monotonically while loading, compared between rows at least two voxels
+    // of punch travel apart (below one voxel the count cannot resolve the volume change).
+    let voxel = s.config.numerics.porosity_voxel_m;
+    let mut loading: Vec<(f64, f64)> = Vec::new();
+    for k in (0..phase.len()).filter(|&k| phase[k] == 0.0) {
+        if loading
+            .last()
+            .is_none_or(|&(z, _)| z - punch[k] >= 2.0 * voxel)
+        {
+            loading.push((punch[k], porosity[k]));
+        }
+    }
     assert!(loading.len() > 20, "{} loading rows", loading.len());
     for w in loading.windows(2) {
         assert!(
-            w[1] < w[0],
-            "porosity rose while loading: {} → {}",
+            w[1].1 < w[0].1,
+            "porosity rose while loading: {:?} → {:?}",
             w[0],
             w[1]
         );
     }
+    let loading: Vec<f64> = loading.iter().map(|r| r.1).collect();
     assert!(sum.at_peak.porosity < loading[0] - 0.2);
     // Unloading ends with the punch out of contact; ejection follows.
     let first_ejection = phase

@@ -9,9 +9,9 @@ use tabletdem::protocol::packing::{from_packed, generate_packing, to_packed};
 
 #[test]
 fn small_packing_is_loose_random_inside_the_die_and_reproducible() {
-    let s = small_tablet(600, 0.45, 100.0);
+    let s = small_tablet(1500, 0.6, 100.0);
     let (a, report) = generate_packing(&s, false).unwrap();
-    assert_eq!(a.len(), 600);
+    assert_eq!(a.len(), 1500);
     assert!(
         (0.52..=0.60).contains(&report.solid_fraction),
         "solid fraction {}",

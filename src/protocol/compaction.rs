@@ -206,6 +206,41 @@ pub fn compact(
     packing: Particles,
     show_progress: bool,
 ) -> Result<CompactionOutcome> {
+    match run_protocol(setup, packing, show_progress, false)? {
+        Ended::Ejected(o) => Ok(*o),
+        Ended::AtPeak(_) => unreachable!("the full protocol ends after ejection"),
+    }
+}
+
+/// Loads a loose packing until the punch reaches the target pressure and returns the
+/// simulation at that moment (punch in contact, its speed set to zero): a dense in-die
+/// state, e.g. for benchmarks.
+pub fn load_to_target(
+    setup: &Setup,
+    packing: Particles,
+    show_progress: bool,
+) -> Result<Simulation> {
+    match run_protocol(setup, packing, show_progress, true)? {
+        Ended::AtPeak(mut sim) => {
+            sim.walls[UPPER_PUNCH].velocity_m_per_s = 0.0;
+            Ok(*sim)
+        }
+        Ended::Ejected(_) => unreachable!("stops at the peak"),
+    }
+}
+
+/// Where the protocol stopped.
+enum Ended {
+    AtPeak(Box<Simulation>),
+    Ejected(Box<CompactionOutcome>),
+}
+
+fn run_protocol(
+    setup: &Setup,
+    packing: Particles,
+    show_progress: bool,
+    stop_at_peak: bool,
+) -> Result<Ended> {
     let cfg = &setup.config;
     let die_r = cfg.die.radius_m;
     let area = PI * die_r * die_r;
@@ -265,6 +300,10 @@ pub fn compact(
             Phase::Loading => {
                 peak_pressure = peak_pressure.max(pressure);
                 if pressure >= target_pa {
+                    if stop_at_peak {
+                        progress.finish();
+                        return Ok(Ended::AtPeak(Box::new(sim)));
+                    }
                     at_peak = Some((sim.time_s, stage_porosity(&sim, die_r, 0, voxel)));
                     phase = Phase::Unloading;
                     turn_time = t_phase;
@@ -368,11 +407,11 @@ pub fn compact(
         mean_punch_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
         ejection_settled,
     };
-    Ok(CompactionOutcome {
+    Ok(Ended::Ejected(Box::new(CompactionOutcome {
         series,
         summary,
         sim,
-    })
+    })))
 }
 
 #[cfg(test)]

@@ -9,6 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::analysis::height::top_surface_height;
+use crate::analysis::porosity::{voxel_porosity, Region, DEFAULT_VOXEL_M};
 use crate::config::Setup;
 use crate::engine::cpu::bin::bin;
 use crate::engine::state::{die_walls, Particles};
@@ -35,8 +36,11 @@ pub struct PackingReport {
     pub fill_height_m: f64,
     /// Highest sphere top, max(z + r) (m).
     pub max_top_m: f64,
-    /// Sphere volume / (π R² · fill height).
+    /// Bulk solid fraction: voxel solid fraction (2 µm) of the die cylinder from one mean
+    /// diameter above the punch to one mean diameter below the fill height.
     pub solid_fraction: f64,
+    /// Sphere volume / (π R² · fill height): the fraction that sets the fill height.
+    pub fill_solid_fraction: f64,
     pub settle_steps: u64,
     pub settle_dt_s: f64,
     pub settle_gravity_m_per_s2: f64,
@@ -241,11 +245,19 @@ pub fn measure_packing(particles: &Particles, die_radius_m: f64) -> PackingRepor
         .map(|(p, r)| p.z + r)
         .fold(0.0, f64::max);
     let area = std::f64::consts::PI * die_radius_m * die_radius_m;
+    let bulk = Region::Cylinder {
+        center_xy: DVec2::ZERO,
+        radius_m: die_radius_m,
+        z0_m: mean_d,
+        z1_m: (fill - mean_d).max(mean_d),
+    };
     PackingReport {
         particles: particles.len(),
         fill_height_m: fill,
         max_top_m: top,
-        solid_fraction: if fill > 0.0 {
+        solid_fraction: 1.0
+            - voxel_porosity(&particles.pos, &particles.radius, &bulk, DEFAULT_VOXEL_M).porosity,
+        fill_solid_fraction: if fill > 0.0 {
             particles.sphere_volume_m3() / (area * fill)
         } else {
             0.0
