@@ -128,8 +128,8 @@ pub fn voxel_porosity(pos: &[DVec3], radius: &[f64], region: &Region, voxel_m: f
     let mut bins: Vec<Vec<u32>> = vec![Vec::new(); nbz];
     for &i in &candidates {
         let (p, r) = (pos[i], radius[i]);
-        for b in zbin(p.z - r)..=zbin(p.z + r) {
-            bins[b].push(i as u32);
+        for bin in &mut bins[zbin(p.z - r)..=zbin(p.z + r)] {
+            bin.push(i as u32);
         }
     }
 
