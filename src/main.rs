@@ -48,6 +48,8 @@ enum Command {
         #[command(flatten)]
         common: CommonArgs,
     },
+    /// List the GPU adapters wgpu can see, best first, with their limits.
+    Devices,
     /// Check a configuration and print what it resolves to.
     Validate {
         /// Configuration file (TOML).
@@ -151,6 +153,28 @@ fn print_summary(s: &RunSummary, dir: &Path) {
 
 fn execute(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Devices => {
+            let adapters = tabletdem::engine::gpu::list_adapters();
+            if adapters.is_empty() {
+                println!("no GPU adapter found (the CPU engine is always available)");
+            }
+            for (i, a) in adapters.iter().enumerate() {
+                println!(
+                    "{i}: {} [{} {}] driver {}\n   storage buffers/stage {}, storage binding {} MiB, \
+                     buffer {} MiB, invocations/workgroup {}, workgroups/dim {}",
+                    a.name,
+                    a.backend,
+                    a.device_type,
+                    a.driver,
+                    a.max_storage_buffers_per_shader_stage,
+                    a.max_storage_buffer_binding_size_bytes >> 20,
+                    a.max_buffer_size_bytes >> 20,
+                    a.max_compute_invocations_per_workgroup,
+                    a.max_compute_workgroups_per_dimension
+                );
+            }
+            Ok(())
+        }
         Command::Validate { config } => {
             let setup = load(Some(&config), None)?;
             println!("{}: valid", config.display());

@@ -5,6 +5,7 @@
 //! reference that the WGSL kernels mirror.
 
 pub mod cpu;
+pub mod gpu;
 pub mod pipeline;
 pub mod state;
 

@@ -1,0 +1,107 @@
+//! Adapter and device selection.
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+
+/// What `tabletdem devices` prints for one adapter.
+#[derive(Debug, Clone, Serialize)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub max_storage_buffers_per_shader_stage: u32,
+    pub max_storage_buffer_binding_size_bytes: u64,
+    pub max_buffer_size_bytes: u64,
+    pub max_compute_invocations_per_workgroup: u32,
+    pub max_compute_workgroups_per_dimension: u32,
+}
+
+/// Vulkan, Metal and DX12: the compute backends (GL lacks what the kernels need).
+fn instance() -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = wgpu::Backends::PRIMARY;
+    wgpu::Instance::new(desc)
+}
+
+/// Preference order: discrete, integrated, virtual GPU, then a CPU (software) device.
+fn rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    }
+}
+
+fn summary(a: &wgpu::Adapter) -> AdapterSummary {
+    let info = a.get_info();
+    let l = a.limits();
+    AdapterSummary {
+        name: info.name,
+        backend: format!("{:?}", info.backend),
+        device_type: format!("{:?}", info.device_type),
+        driver: format!("{} {}", info.driver, info.driver_info)
+            .trim()
+            .to_string(),
+        max_storage_buffers_per_shader_stage: l.max_storage_buffers_per_shader_stage,
+        max_storage_buffer_binding_size_bytes: l.max_storage_buffer_binding_size,
+        max_buffer_size_bytes: l.max_buffer_size,
+        max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,
+        max_compute_workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
+    }
+}
+
+/// Every adapter wgpu can see, best first.
+pub fn list_adapters() -> Vec<AdapterSummary> {
+    sorted_adapters().iter().map(summary).collect()
+}
+
+fn sorted_adapters() -> Vec<wgpu::Adapter> {
+    let mut adapters = pollster::block_on(instance().enumerate_adapters(wgpu::Backends::PRIMARY));
+    adapters.sort_by_key(|a| rank(a.get_info().device_type));
+    adapters
+}
+
+/// A device and queue on the best adapter, with that adapter's limits.
+pub struct Gpu {
+    pub adapter: AdapterSummary,
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub limits: wgpu::Limits,
+}
+
+impl Gpu {
+    /// Opens the best adapter; `Ok(None)` when there is none.
+    pub fn new() -> Result<Option<Gpu>> {
+        let Some(adapter) = sorted_adapters()
+            .into_iter()
+            .find(|a| a.get_info().device_type != wgpu::DeviceType::Other)
+        else {
+            return Ok(None);
+        };
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("tabletdem"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| {
+            Error::Run(format!(
+                "cannot open GPU device {}: {e}",
+                adapter.get_info().name
+            ))
+        })?;
+        Ok(Some(Gpu {
+            adapter: summary(&adapter),
+            device,
+            queue,
+            limits,
+        }))
+    }
+}

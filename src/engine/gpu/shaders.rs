@@ -1,0 +1,56 @@
+//! WGSL sources: shared pieces and the modules composed from them.
+
+/// Shared struct definitions (mirrored in [`super::layout`]).
+pub const TYPES: &str = include_str!("../../../shaders/types.wgsl");
+/// Double-single arithmetic.
+pub const DS: &str = include_str!("../../../shaders/ds.wgsl");
+/// The Luding normal law.
+pub const LUDING: &str = include_str!("../../../shaders/luding.wgsl");
+/// Diagnostic kernel: the normal law over a table of cases.
+pub const LAW_TABLE: &str = include_str!("../../../shaders/law_table.wgsl");
+/// Diagnostic kernel: double-single accumulation.
+pub const DS_CHECK: &str = include_str!("../../../shaders/ds_check.wgsl");
+
+/// A compute module: its name (also its entry point) and the pieces it is composed of.
+#[derive(Debug, Clone, Copy)]
+pub struct ModuleSource {
+    pub name: &'static str,
+    pub parts: &'static [&'static str],
+}
+
+/// Every module the engine builds.
+pub const MODULES: &[ModuleSource] = &[
+    ModuleSource {
+        name: "law_table",
+        parts: &[TYPES, LUDING, LAW_TABLE],
+    },
+    ModuleSource {
+        name: "ds_advance",
+        parts: &[DS, DS_CHECK],
+    },
+];
+
+impl ModuleSource {
+    /// The composed WGSL text.
+    pub fn source(&self) -> String {
+        self.parts.join("\n")
+    }
+}
+
+/// Looks a module up by name.
+pub fn module(name: &str) -> Option<&'static ModuleSource> {
+    MODULES.iter().find(|m| m.name == name)
+}
+
+/// Parses and validates WGSL with naga; the error text carries the source location.
+pub fn validate(name: &str, source: &str) -> Result<naga::Module, String> {
+    let module = naga::front::wgsl::parse_str(source)
+        .map_err(|e| e.emit_to_string_with_path(source, name))?;
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    )
+    .validate(&module)
+    .map_err(|e| e.emit_to_string_with_path(source, name))?;
+    Ok(module)
+}
