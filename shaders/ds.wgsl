@@ -34,3 +34,43 @@ fn ds_add_f32(a: vec2<f32>, b: f32) -> vec2<f32> {
 fn ds_diff(a: vec2<f32>, b: vec2<f32>) -> f32 {
     return (a.x - b.x) + (a.y - b.y);
 }
+
+// Component-wise (a − b) of two double-single vectors given as hi and lo parts.
+fn ds_diff3(a_hi: vec3<f32>, a_lo: vec3<f32>, b_hi: vec3<f32>, b_lo: vec3<f32>) -> vec3<f32> {
+    return (a_hi - b_hi) + (a_lo - b_lo);
+}
+
+// Dekker's TwoProduct without fma: p + e == a·b exactly (splitting at 2^12 + 1).
+fn two_prod(a: f32, b: f32) -> vec2<f32> {
+    let p = (a * b) * ds_one;
+    let ca = (4097.0 * a) * ds_one;
+    let a_hi = (ca - (ca - a) * ds_one) * ds_one;
+    let a_lo = a - a_hi;
+    let cb = (4097.0 * b) * ds_one;
+    let b_hi = (cb - (cb - b) * ds_one) * ds_one;
+    let b_lo = b - b_hi;
+    let e = ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo;
+    return vec2<f32>(p, e);
+}
+
+// (hi, lo) + (hi, lo).
+fn ds_add(a: vec2<f32>, b: vec2<f32>) -> vec2<f32> {
+    let s = two_sum(a.x, b.x);
+    return quick_two_sum(s.x, s.y + (a.y + b.y));
+}
+
+// Overlap ra + rb − |d| of two spheres whose centre difference is d = d_hi + d_lo
+// (d_hi exact, d_lo small): R² − |d|² is formed in double-single so that the small overlap
+// keeps f32 relative precision instead of losing the leading digits to cancellation;
+// `dist` is |d| in f32. Needs ds_one set.
+fn precise_overlap(d_hi: vec3<f32>, d_lo: vec3<f32>, ra: f32, rb: f32, dist: f32) -> f32 {
+    var d2 = two_prod(d_hi.x, d_hi.x);
+    d2 = ds_add(d2, two_prod(d_hi.y, d_hi.y));
+    d2 = ds_add(d2, two_prod(d_hi.z, d_hi.z));
+    d2 = ds_add_f32(d2, 2.0 * dot(d_hi, d_lo));
+    let r = two_sum(ra, rb);
+    var r2 = two_prod(r.x, r.x);
+    r2 = ds_add_f32(r2, 2.0 * r.x * r.y);
+    let num = ds_add(r2, vec2<f32>(-d2.x, -d2.y));
+    return (num.x + num.y) / ((r.x + r.y) + dist);
+}

@@ -103,6 +103,21 @@ impl PairTable {
         &self.walls[a as usize]
     }
 
+    /// Number of materials.
+    pub fn materials(&self) -> usize {
+        self.n
+    }
+
+    /// Pair parameters, row-major by (material a, material b).
+    pub fn pair_list(&self) -> &[PairParams] {
+        &self.pairs
+    }
+
+    /// Wall parameters per material.
+    pub fn wall_list(&self) -> &[PairParams] {
+        &self.walls
+    }
+
     /// Largest stiffness of any contact (N/m): kp of pairs and walls (the wall law uses kp).
     pub fn max_stiffness(&self) -> f64 {
         self.pairs

@@ -11,7 +11,8 @@ use crate::error::{Error, Result};
 /// Workgroup size of the diagnostic kernels (`@workgroup_size(64)`).
 const WORKGROUP: u32 = 64;
 
-fn storage<T: Pod>(gpu: &Gpu, label: &str, data: &[T]) -> wgpu::Buffer {
+/// A storage buffer holding `data` (also copyable both ways).
+pub fn storage<T: Pod>(gpu: &Gpu, label: &str, data: &[T]) -> wgpu::Buffer {
     gpu.device
         .create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(label),
@@ -22,72 +23,107 @@ fn storage<T: Pod>(gpu: &Gpu, label: &str, data: &[T]) -> wgpu::Buffer {
         })
 }
 
-/// Runs the module `name` once over `n` invocations with `buffers` bound at 0, 1, …, then
-/// reads back buffer `read` as `T`s.
-fn dispatch_and_read<T: Pod>(
-    gpu: &Gpu,
-    name: &str,
-    buffers: &[&wgpu::Buffer],
-    n: u32,
-    read: usize,
-) -> Result<Vec<T>> {
-    let src = module(name).ok_or_else(|| Error::Run(format!("no shader module {name}")))?;
-    let groups = n.div_ceil(WORKGROUP);
-    if groups > gpu.limits.max_compute_workgroups_per_dimension {
-        return Err(Error::Run(format!(
-            "{n} invocations exceed the adapter's {} workgroups per dimension",
-            gpu.limits.max_compute_workgroups_per_dimension
-        )));
-    }
-    let device = &gpu.device;
-    let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(name),
-        source: wgpu::ShaderSource::Wgsl(src.source().into()),
-    });
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some(name),
-        layout: None,
-        module: &shader,
-        entry_point: Some(name),
-        compilation_options: Default::default(),
-        cache: None,
-    });
-    let entries: Vec<wgpu::BindGroupEntry> = buffers
-        .iter()
-        .enumerate()
-        .map(|(i, b)| wgpu::BindGroupEntry {
-            binding: i as u32,
-            resource: b.as_entire_binding(),
+/// A uniform buffer holding `value`.
+pub fn uniform<T: Pod>(gpu: &Gpu, label: &str, value: &T) -> wgpu::Buffer {
+    gpu.device
+        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::bytes_of(value),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         })
-        .collect();
-    let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some(name),
-        layout: &pipeline.get_bind_group_layout(0),
-        entries: &entries,
-    });
-    let size = buffers[read].size();
-    let staging = device.create_buffer(&wgpu::BufferDescriptor {
+}
+
+/// A compiled compute pipeline of one module of [`super::shaders::MODULES`].
+pub struct Kernel {
+    pub name: &'static str,
+    pipeline: wgpu::ComputePipeline,
+}
+
+impl Kernel {
+    /// Compiles module `name` (its entry point has the same name).
+    pub fn new(gpu: &Gpu, name: &'static str) -> Result<Kernel> {
+        let src = module(name).ok_or_else(|| Error::Run(format!("no shader module {name}")))?;
+        let shader = gpu
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(name),
+                source: wgpu::ShaderSource::Wgsl(src.source().into()),
+            });
+        let pipeline = gpu
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(name),
+                layout: None,
+                module: &shader,
+                entry_point: Some(name),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        Ok(Kernel { name, pipeline })
+    }
+
+    /// A bind group with `buffers` at bindings 0, 1, ….
+    pub fn bind(&self, gpu: &Gpu, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry> = buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(self.name),
+            layout: &self.pipeline.get_bind_group_layout(0),
+            entries: &entries,
+        })
+    }
+
+    /// Records a dispatch of `n` invocations into a compute pass.
+    pub fn dispatch(
+        &self,
+        gpu: &Gpu,
+        encoder: &mut wgpu::CommandEncoder,
+        bind: &wgpu::BindGroup,
+        n: u32,
+    ) -> Result<()> {
+        let groups = n.div_ceil(WORKGROUP);
+        if groups > gpu.limits.max_compute_workgroups_per_dimension {
+            return Err(Error::Run(format!(
+                "{n} invocations exceed the adapter's {} workgroups per dimension",
+                gpu.limits.max_compute_workgroups_per_dimension
+            )));
+        }
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(self.name),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, bind, &[]);
+        pass.dispatch_workgroups(groups, 1, 1);
+        Ok(())
+    }
+}
+
+/// Copies `buffer` back to the host as `T`s (waits for the GPU).
+pub fn read_buffer<T: Pod>(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<T>> {
+    let size = buffer.size();
+    let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("readback"),
         size,
         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
-    let mut encoder =
-        device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(name) });
-    {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some(name),
-            timestamp_writes: None,
+    let mut encoder = gpu
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("readback"),
         });
-        pass.set_pipeline(&pipeline);
-        pass.set_bind_group(0, &bind, &[]);
-        pass.dispatch_workgroups(groups, 1, 1);
-    }
-    encoder.copy_buffer_to_buffer(buffers[read], 0, &staging, 0, size);
+    encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
     gpu.queue.submit([encoder.finish()]);
     let slice = staging.slice(..);
     slice.map_async(wgpu::MapMode::Read, |_| {});
-    device
+    gpu.device
         .poll(wgpu::PollType::wait_indefinitely())
         .map_err(|e| Error::Run(format!("GPU poll failed: {e}")))?;
     let view = slice
@@ -97,6 +133,25 @@ fn dispatch_and_read<T: Pod>(
     drop(view);
     staging.unmap();
     Ok(out)
+}
+
+/// Runs module `name` once over `n` invocations with `buffers` bound at 0, 1, …, then reads
+/// back buffer `read`.
+fn dispatch_and_read<T: Pod>(
+    gpu: &Gpu,
+    name: &'static str,
+    buffers: &[&wgpu::Buffer],
+    n: u32,
+    read: usize,
+) -> Result<Vec<T>> {
+    let kernel = Kernel::new(gpu, name)?;
+    let bind = kernel.bind(gpu, buffers);
+    let mut encoder = gpu
+        .device
+        .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(name) });
+    kernel.dispatch(gpu, &mut encoder, &bind, n)?;
+    gpu.queue.submit([encoder.finish()]);
+    read_buffer(gpu, buffers[read])
 }
 
 /// Evaluates the WGSL normal law for every case (`law_table` kernel).

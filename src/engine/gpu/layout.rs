@@ -3,6 +3,9 @@
 
 use bytemuck::{Pod, Zeroable};
 
+use crate::engine::state::{NeighbourEntry, SimParams, Wall, WallShape};
+use crate::physics::contact::{ContactHistory, WallLaw};
+use crate::physics::geometry::ContactPoint;
 use crate::physics::luding::NormalHistory;
 use crate::physics::params::PairParams;
 
@@ -113,6 +116,123 @@ impl GpuDsCase {
     }
 }
 
+/// Mirrors `Entry` in types.wgsl: a contact-list entry (or a wall slot) in f32.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuEntry {
+    pub partner: u32,
+    pub active: u32,
+    pub delta_max: f32,
+    pub delta0: f32,
+    pub delta_prev: f32,
+    pub shear: [f32; 3],
+}
+
+impl GpuEntry {
+    /// From a history with the given partner index.
+    pub fn new(partner: u32, h: &ContactHistory) -> Self {
+        GpuEntry {
+            partner,
+            active: h.active as u32,
+            delta_max: h.normal.delta_max as f32,
+            delta0: h.normal.delta0 as f32,
+            delta_prev: h.normal.delta_prev as f32,
+            shear: h.shear.as_vec3().to_array(),
+        }
+    }
+
+    /// Back to an f64 history.
+    pub fn history(&self) -> ContactHistory {
+        ContactHistory {
+            normal: NormalHistory {
+                delta_max: self.delta_max as f64,
+                delta0: self.delta0 as f64,
+                delta_prev: self.delta_prev as f64,
+            },
+            shear: glam::Vec3::from_array(self.shear).as_dvec3(),
+            active: self.active != 0,
+        }
+    }
+}
+
+impl From<&NeighbourEntry> for GpuEntry {
+    fn from(e: &NeighbourEntry) -> Self {
+        GpuEntry::new(e.partner, &e.history)
+    }
+}
+
+/// Mirrors `Wall` in types.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuWall {
+    pub shape: u32,
+    pub enabled: u32,
+    /// Position as double-single: `position + position_lo`.
+    pub position: f32,
+    pub position_lo: f32,
+    pub velocity: f32,
+    pub _pad: [f32; 3],
+}
+
+impl From<&Wall> for GpuWall {
+    fn from(w: &Wall) -> Self {
+        GpuWall {
+            shape: match w.shape {
+                WallShape::Floor => 0,
+                WallShape::Ceiling => 1,
+                WallShape::Cylinder => 2,
+            },
+            enabled: w.enabled as u32,
+            position: w.position_m as f32,
+            position_lo: (w.position_m - w.position_m as f32 as f64) as f32,
+            velocity: w.velocity_m_per_s as f32,
+            _pad: [0.0; 3],
+        }
+    }
+}
+
+/// Mirrors `StepParams` in types.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuStepParams {
+    pub dt: f32,
+    pub gravity_z: f32,
+    pub mass_scaling: f32,
+    pub local_damping: f32,
+    pub drag_rate: f32,
+    pub wall_law: u32,
+    pub contact_point: u32,
+    pub n_particles: u32,
+    pub n_materials: u32,
+    pub one: f32,
+    pub _pad: [u32; 2],
+}
+
+impl GpuStepParams {
+    /// From the CPU stage parameters and the counts.
+    pub fn new(p: &SimParams, n_particles: u32, n_materials: u32) -> Self {
+        GpuStepParams {
+            dt: p.dt_s as f32,
+            gravity_z: p.gravity.z as f32,
+            mass_scaling: p.mass_scaling as f32,
+            local_damping: p.local_damping as f32,
+            drag_rate: p.drag_rate_per_s as f32,
+            wall_law: match p.wall_law {
+                WallLaw::Elastic => 0,
+                WallLaw::Luding => 1,
+            },
+            contact_point: match p.contact_point {
+                ContactPoint::Radical => 0,
+                ContactPoint::Midpoint => 1,
+            },
+            n_particles,
+            n_materials,
+            one: 1.0,
+            _pad: [0; 2],
+        }
+    }
+}
+
 /// Size and field offsets of a Rust mirror, named as in WGSL.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RustLayout {
@@ -153,6 +273,28 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
         (
             "law_table",
             layout!(GpuLawResult, "LawResult", [force => "force", history => "history"]),
+        ),
+        (
+            "forces",
+            layout!(GpuEntry, "Entry", [partner => "partner", active => "in_contact",
+                delta_max => "delta_max", delta0 => "delta0", delta_prev => "delta_prev"]),
+        ),
+        (
+            "forces",
+            layout!(GpuWall, "Wall", [shape => "shape", enabled => "enabled",
+                position => "position", position_lo => "position_lo", velocity => "velocity"]),
+        ),
+        (
+            "forces",
+            layout!(GpuStepParams, "StepParams", [dt => "dt", gravity_z => "gravity_z",
+                mass_scaling => "mass_scaling", local_damping => "local_damping",
+                drag_rate => "drag_rate", wall_law => "wall_law",
+                contact_point => "contact_point", n_particles => "n_particles",
+                n_materials => "n_materials", one => "one"]),
+        ),
+        (
+            "forces",
+            layout!(GpuPairParams, "PairParams", [k1 => "k1", mu => "mu"]),
         ),
         (
             "ds_advance",

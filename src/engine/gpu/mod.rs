@@ -7,6 +7,7 @@
 //! reference. The stage kernels (bin, neighbours, forces, integrate, reduce) build on these.
 
 pub mod device;
+pub mod forces;
 pub mod kernels;
 pub mod layout;
 pub mod shaders;

@@ -6,6 +6,10 @@ pub const TYPES: &str = include_str!("../../../shaders/types.wgsl");
 pub const DS: &str = include_str!("../../../shaders/ds.wgsl");
 /// The Luding normal law.
 pub const LUDING: &str = include_str!("../../../shaders/luding.wgsl");
+/// One pair or wall contact (geometry, law, friction, torques).
+pub const CONTACT: &str = include_str!("../../../shaders/contact.wgsl");
+/// Stage 3: forces.
+pub const FORCES: &str = include_str!("../../../shaders/forces.wgsl");
 /// Diagnostic kernel: the normal law over a table of cases.
 pub const LAW_TABLE: &str = include_str!("../../../shaders/law_table.wgsl");
 /// Diagnostic kernel: double-single accumulation.
@@ -20,6 +24,10 @@ pub struct ModuleSource {
 
 /// Every module the engine builds.
 pub const MODULES: &[ModuleSource] = &[
+    ModuleSource {
+        name: "forces",
+        parts: &[TYPES, DS, LUDING, CONTACT, FORCES],
+    },
     ModuleSource {
         name: "law_table",
         parts: &[TYPES, LUDING, LAW_TABLE],

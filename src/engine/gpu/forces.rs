@@ -1,0 +1,196 @@
+//! The GPU forces stage (shaders/forces.wgsl) on a state uploaded from a CPU simulation:
+//! the twin of [`crate::engine::cpu::forces`], used by the parity tests and the step
+//! pipeline that builds on it.
+
+use glam::{DVec3, Vec4};
+
+use super::device::Gpu;
+use super::kernels::{read_buffer, storage, uniform, Kernel};
+use super::layout::{GpuEntry, GpuPairParams, GpuStepParams, GpuWall};
+use crate::engine::state::NUM_WALLS;
+use crate::engine::Simulation;
+use crate::error::Result;
+
+/// Device buffers of the forces stage and its compiled kernel.
+pub struct GpuForces {
+    kernel: Kernel,
+    bind: wgpu::BindGroup,
+    n: u32,
+    pub entries: wgpu::Buffer,
+    pub wall_hist: wgpu::Buffer,
+    pub force: wgpu::Buffer,
+    pub torque: wgpu::Buffer,
+    pub wall_force: wgpu::Buffer,
+}
+
+/// What the forces stage produced, read back.
+pub struct GpuForceResult {
+    pub force: Vec<DVec3>,
+    pub torque: Vec<DVec3>,
+    pub entries: Vec<GpuEntry>,
+    pub wall_hist: Vec<GpuEntry>,
+    /// Reaction of each particle on each wall, `[particle * 3 + wall]`.
+    pub wall_force: Vec<DVec3>,
+}
+
+/// Splits f64 coordinates into double-single (hi, lo) f32 parts.
+pub fn split_ds(v: DVec3) -> (glam::Vec3, glam::Vec3) {
+    let hi = v.as_vec3();
+    (hi, (v - hi.as_dvec3()).as_vec3())
+}
+
+/// Rounds the state of `sim` to exactly what the GPU holds (positions double-single, all
+/// else f32), so that a CPU step from the result and a GPU step see identical inputs and
+/// differ only by arithmetic precision.
+pub fn round_to_gpu_state(sim: &mut Simulation) {
+    let r32 = |x: f64| x as f32 as f64;
+    let v32 = |v: DVec3| v.as_vec3().as_dvec3();
+    let p = &mut sim.particles;
+    for i in 0..p.len() {
+        let (hi, lo) = split_ds(p.pos[i]);
+        p.pos[i] = hi.as_dvec3() + lo.as_dvec3();
+        p.vel[i] = v32(p.vel[i]);
+        p.omega[i] = v32(p.omega[i]);
+        p.radius[i] = r32(p.radius[i]);
+        p.mass[i] = r32(p.mass[i]);
+        p.inertia[i] = r32(p.inertia[i]);
+    }
+    for e in &mut sim.neighbours.entries {
+        e.history = GpuEntry::from(&*e).history();
+    }
+    for w in &mut sim.wall_history {
+        for h in w.iter_mut() {
+            *h = GpuEntry::new(0, h).history();
+        }
+    }
+}
+
+fn dvec(v: &[f32; 4]) -> DVec3 {
+    DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+}
+
+impl GpuForces {
+    /// Uploads the state of `sim` (positions as double-single, f32 elsewhere).
+    pub fn upload(gpu: &Gpu, sim: &Simulation) -> Result<GpuForces> {
+        let p = &sim.particles;
+        let n = p.len();
+        let mut hi = Vec::with_capacity(n);
+        let mut lo = Vec::with_capacity(n);
+        for i in 0..n {
+            let (h, l) = split_ds(p.pos[i]);
+            hi.push(h.extend(p.radius[i] as f32));
+            lo.push(l.extend(0.0));
+        }
+        let vel: Vec<Vec4> = (0..n)
+            .map(|i| p.vel[i].as_vec3().extend(p.mass[i] as f32))
+            .collect();
+        let omega: Vec<Vec4> = (0..n)
+            .map(|i| p.omega[i].as_vec3().extend(p.inertia[i] as f32))
+            .collect();
+        let info: Vec<[u32; 2]> = (0..n).map(|i| [p.id[i], p.material[i]]).collect();
+        let entries: Vec<GpuEntry> = sim.neighbours.entries.iter().map(GpuEntry::from).collect();
+        let wall_hist: Vec<GpuEntry> = sim
+            .wall_history
+            .iter()
+            .flat_map(|w| (0..NUM_WALLS).map(move |k| GpuEntry::new(k as u32, &w[k])))
+            .collect();
+        let pairs: Vec<GpuPairParams> = sim
+            .pairs
+            .pair_list()
+            .iter()
+            .map(GpuPairParams::from)
+            .collect();
+        let wall_pairs: Vec<GpuPairParams> = sim
+            .pairs
+            .wall_list()
+            .iter()
+            .map(GpuPairParams::from)
+            .collect();
+        let walls: Vec<GpuWall> = sim.walls.iter().map(GpuWall::from).collect();
+        let params = GpuStepParams::new(&sim.params, n as u32, sim.pairs.materials() as u32);
+
+        let zeros = vec![Vec4::ZERO; n.max(1)];
+        // Storage bindings may not be empty: pad empty arrays with one element.
+        let pad = |v: Vec<GpuEntry>| {
+            if v.is_empty() {
+                vec![GpuEntry::default()]
+            } else {
+                v
+            }
+        };
+        let b_params = uniform(gpu, "params", &params);
+        let b_hi = storage(gpu, "pos_hi", &hi);
+        let b_lo = storage(gpu, "pos_lo", &lo);
+        let b_vel = storage(gpu, "vel", &vel);
+        let b_omega = storage(gpu, "omega", &omega);
+        let b_info = storage(gpu, "info", &info);
+        let b_offsets = storage(gpu, "offsets", &sim.neighbours.offsets);
+        let b_entries = storage(gpu, "entries", &pad(entries));
+        let b_wall_hist = storage(gpu, "wall_hist", &pad(wall_hist));
+        let b_pairs = storage(gpu, "pairs", &pairs);
+        let b_wall_pairs = storage(gpu, "wall_pairs", &wall_pairs);
+        let b_walls = storage(gpu, "walls", &walls);
+        let b_force = storage(gpu, "force", &zeros);
+        let b_torque = storage(gpu, "torque", &zeros);
+        let b_wall_force = storage(gpu, "wall_force", &vec![Vec4::ZERO; (NUM_WALLS * n).max(1)]);
+        let kernel = Kernel::new(gpu, "forces")?;
+        let bind = kernel.bind(
+            gpu,
+            &[
+                &b_params,
+                &b_hi,
+                &b_lo,
+                &b_vel,
+                &b_omega,
+                &b_info,
+                &b_offsets,
+                &b_entries,
+                &b_wall_hist,
+                &b_pairs,
+                &b_wall_pairs,
+                &b_walls,
+                &b_force,
+                &b_torque,
+                &b_wall_force,
+            ],
+        );
+        Ok(GpuForces {
+            kernel,
+            bind,
+            n: n as u32,
+            entries: b_entries,
+            wall_hist: b_wall_hist,
+            force: b_force,
+            torque: b_torque,
+            wall_force: b_wall_force,
+        })
+    }
+
+    /// One dispatch of the forces stage.
+    pub fn run(&self, gpu: &Gpu) -> Result<()> {
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("forces"),
+            });
+        self.kernel
+            .dispatch(gpu, &mut encoder, &self.bind, self.n)?;
+        gpu.queue.submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Reads forces, torques, histories and wall reactions back.
+    pub fn read(&self, gpu: &Gpu) -> Result<GpuForceResult> {
+        let n = self.n as usize;
+        let force: Vec<[f32; 4]> = read_buffer(gpu, &self.force)?;
+        let torque: Vec<[f32; 4]> = read_buffer(gpu, &self.torque)?;
+        let wall_force: Vec<[f32; 4]> = read_buffer(gpu, &self.wall_force)?;
+        Ok(GpuForceResult {
+            force: force[..n].iter().map(dvec).collect(),
+            torque: torque[..n].iter().map(dvec).collect(),
+            entries: read_buffer(gpu, &self.entries)?,
+            wall_hist: read_buffer(gpu, &self.wall_hist)?,
+            wall_force: wall_force[..NUM_WALLS * n].iter().map(dvec).collect(),
+        })
+    }
+}
