@@ -21,6 +21,24 @@ fn gpu() -> Option<Gpu> {
     gpu
 }
 
+#[test]
+fn double_single_positions_move_by_sub_ulp_steps_through_the_integrate_stage() {
+    let Some(gpu) = gpu() else { return };
+    // SPEC §5: z = 1.5 mm at 1 mm/s with dt = 1e-8 s advances 1e-11 m a step, below one f32
+    // ulp (1.2e-10 m); after 100,000 steps the particle must have moved 1e-6 m.
+    let mut p = tabletdem::engine::state::Particles::default();
+    p.push(DVec3::new(0.0, 0.0, 1.5e-3), 40e-6, 0, 1561.0);
+    p.vel[0] = DVec3::new(0.0, 0.0, 1e-3);
+    let m = common::material(1e4, 1.4e5, 1e3, 0.999, 2e3, 0.0, 0.41);
+    let sim = common::simulation(p, common::no_walls(), m, common::bare_params(1e-8));
+    let g = GpuForces::upload(&gpu, &sim).unwrap();
+    g.steps(&gpu, 100_000).unwrap();
+    let (pos, vel) = g.read_motion(&gpu).unwrap();
+    let moved = pos[0].z - (1.5e-3f32 as f64);
+    assert!((moved - 1e-6).abs() <= 1e-4 * 1e-6, "moved {moved:e} m");
+    assert_eq!(vel[0].z, 1e-3f32 as f64);
+}
+
 fn rms_relative(a: &[DVec3], b: &[DVec3]) -> f64 {
     let num: f64 = a
         .iter()
@@ -32,7 +50,7 @@ fn rms_relative(a: &[DVec3], b: &[DVec3]) -> f64 {
 }
 
 #[test]
-fn one_force_evaluation_on_a_compacted_5000_particle_packing_matches_the_cpu() {
+fn forces_and_steps_on_a_compacted_5000_particle_packing_match_the_cpu() {
     let Some(gpu) = gpu() else { return };
     // A PH101/CCS blend loaded to 100 MPa (mass scaling only to get there quickly).
     let setup = common::setup(
@@ -50,8 +68,10 @@ fn one_force_evaluation_on_a_compacted_5000_particle_packing_matches_the_cpu() {
     );
     let (packing, _) = generate_packing(&setup, false).unwrap();
     let mut sim = load_to_target(&setup, packing, false).unwrap();
+    // Small steps (mass scaling kept from the loading, so the state stays quiet) and a
+    // fresh list, valid for the steps below.
     sim.params.dt_s = 1e-8;
-    sim.params.mass_scaling = 1.0;
+    sim.rebuild();
     // Both engines start from the state the GPU can hold (f32 radii, double-single
     // positions): the comparison measures f32 against f64 arithmetic.
     round_to_gpu_state(&mut sim);
@@ -100,6 +120,41 @@ fn one_force_evaluation_on_a_compacted_5000_particle_packing_matches_the_cpu() {
     );
     assert!(f_err <= 1e-4, "force RMS relative difference {f_err:e}");
     assert!(t_err <= 1e-4, "torque RMS relative difference {t_err:e}");
+    // 200 full steps on both engines from the same state (the list stays valid: particles
+    // move far less than half the skin at dt = 1e-8 s).
+    let steps = 200;
+    let mut cpu_sim = before.clone();
+    let builds = cpu_sim.neighbours.builds;
+    for _ in 0..steps {
+        cpu_sim.step();
+    }
+    assert_eq!(
+        cpu_sim.neighbours.builds, builds,
+        "no rebuild within the test"
+    );
+    let stepper = GpuForces::upload(&gpu, &before).unwrap();
+    stepper.steps(&gpu, steps).unwrap();
+    let (pos, _) = stepper.read_motion(&gpu).unwrap();
+    let moved_gpu: Vec<DVec3> = pos
+        .iter()
+        .zip(&before.particles.pos)
+        .map(|(a, b)| *a - *b)
+        .collect();
+    let moved_cpu: Vec<DVec3> = cpu_sim
+        .particles
+        .pos
+        .iter()
+        .zip(&before.particles.pos)
+        .map(|(a, b)| *a - *b)
+        .collect();
+    let x_err = rms_relative(&moved_gpu, &moved_cpu);
+    eprintln!("after {steps} steps: displacement RMS relative difference {x_err:e}");
+    // The displacement inherits at most the force stage's relative error (6e-5 measured,
+    // bound 1e-4); the velocity part is exact up to f32 rounding.
+    assert!(
+        x_err <= 1e-4,
+        "displacement RMS relative difference {x_err:e}"
+    );
     // Both copies of every contact carry the same history on the GPU (canonical order).
     let nl = &before.neighbours;
     for i in 0..before.particles.len() {

@@ -1,6 +1,8 @@
-//! The GPU forces stage (shaders/forces.wgsl) on a state uploaded from a CPU simulation:
-//! the twin of [`crate::engine::cpu::forces`], used by the parity tests and the step
-//! pipeline that builds on it.
+//! The GPU forces and integrate stages (shaders/forces.wgsl, shaders/integrate.wgsl) on a
+//! state uploaded from a CPU simulation: the twins of [`crate::engine::cpu::forces`] and
+//! [`crate::engine::cpu::integrate`]. The neighbour list is the uploaded one (the GPU bin
+//! and neighbours stages are still to come), so steps are valid while no particle moves
+//! more than half the skin.
 
 use glam::{DVec3, Vec4};
 
@@ -11,11 +13,16 @@ use crate::engine::state::NUM_WALLS;
 use crate::engine::Simulation;
 use crate::error::Result;
 
-/// Device buffers of the forces stage and its compiled kernel.
+/// Device buffers of the forces and integrate stages and their compiled kernels.
 pub struct GpuForces {
     kernel: Kernel,
     bind: wgpu::BindGroup,
+    integrate: Kernel,
+    integrate_bind: wgpu::BindGroup,
     n: u32,
+    pub pos_hi: wgpu::Buffer,
+    pub pos_lo: wgpu::Buffer,
+    pub vel: wgpu::Buffer,
     pub entries: wgpu::Buffer,
     pub wall_hist: wgpu::Buffer,
     pub force: wgpu::Buffer,
@@ -154,10 +161,22 @@ impl GpuForces {
                 &b_wall_force,
             ],
         );
+        let integrate = Kernel::new(gpu, "integrate")?;
+        let integrate_bind = integrate.bind(
+            gpu,
+            &[
+                &b_params, &b_hi, &b_lo, &b_vel, &b_omega, &b_force, &b_torque, &b_walls,
+            ],
+        );
         Ok(GpuForces {
             kernel,
             bind,
+            integrate,
+            integrate_bind,
             n: n as u32,
+            pos_hi: b_hi,
+            pos_lo: b_lo,
+            vel: b_vel,
             entries: b_entries,
             wall_hist: b_wall_hist,
             force: b_force,
@@ -177,6 +196,39 @@ impl GpuForces {
             .dispatch(gpu, &mut encoder, &self.bind, self.n)?;
         gpu.queue.submit([encoder.finish()]);
         Ok(())
+    }
+
+    /// `steps` full steps (forces then integrate), encoded up to 1,000 per submission.
+    pub fn steps(&self, gpu: &Gpu, steps: u64) -> Result<()> {
+        const PER_SUBMISSION: u64 = 1000;
+        let mut left = steps;
+        while left > 0 {
+            let k = left.min(PER_SUBMISSION);
+            let mut encoder = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("steps"),
+                });
+            for _ in 0..k {
+                self.kernel
+                    .dispatch(gpu, &mut encoder, &self.bind, self.n)?;
+                self.integrate
+                    .dispatch(gpu, &mut encoder, &self.integrate_bind, self.n.max(1))?;
+            }
+            gpu.queue.submit([encoder.finish()]);
+            left -= k;
+        }
+        Ok(())
+    }
+
+    /// Positions (hi + lo, in f64) and velocities read back.
+    pub fn read_motion(&self, gpu: &Gpu) -> Result<(Vec<DVec3>, Vec<DVec3>)> {
+        let n = self.n as usize;
+        let hi: Vec<[f32; 4]> = read_buffer(gpu, &self.pos_hi)?;
+        let lo: Vec<[f32; 4]> = read_buffer(gpu, &self.pos_lo)?;
+        let vel: Vec<[f32; 4]> = read_buffer(gpu, &self.vel)?;
+        let pos = (0..n).map(|i| dvec(&hi[i]) + dvec(&lo[i])).collect();
+        Ok((pos, vel[..n].iter().map(dvec).collect()))
     }
 
     /// Reads forces, torques, histories and wall reactions back.

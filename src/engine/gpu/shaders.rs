@@ -10,6 +10,8 @@ pub const LUDING: &str = include_str!("../../../shaders/luding.wgsl");
 pub const CONTACT: &str = include_str!("../../../shaders/contact.wgsl");
 /// Stage 3: forces.
 pub const FORCES: &str = include_str!("../../../shaders/forces.wgsl");
+/// Stage 4: integrate.
+pub const INTEGRATE: &str = include_str!("../../../shaders/integrate.wgsl");
 /// Diagnostic kernel: the normal law over a table of cases.
 pub const LAW_TABLE: &str = include_str!("../../../shaders/law_table.wgsl");
 /// Diagnostic kernel: double-single accumulation.
@@ -27,6 +29,10 @@ pub const MODULES: &[ModuleSource] = &[
     ModuleSource {
         name: "forces",
         parts: &[TYPES, DS, LUDING, CONTACT, FORCES],
+    },
+    ModuleSource {
+        name: "integrate",
+        parts: &[TYPES, DS, INTEGRATE],
     },
     ModuleSource {
         name: "law_table",
