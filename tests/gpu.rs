@@ -3,6 +3,8 @@
 //! CPU reference. Without an adapter the adapter tests skip with a message, unless
 //! TABLETDEM_REQUIRE_GPU=1, where they fail.
 
+mod common;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tabletdem::engine::gpu::kernels::{run_ds_advance, run_law_table};
@@ -10,19 +12,7 @@ use tabletdem::engine::gpu::layout::{
     rust_layouts, GpuDsCase, GpuLawCase, GpuNormalHistory, GpuPairParams,
 };
 use tabletdem::engine::gpu::shaders::{validate, MODULES};
-use tabletdem::engine::gpu::Gpu;
 use tabletdem::physics::luding::{luding_normal_force, LudingParams, NormalHistory};
-
-fn gpu() -> Option<Gpu> {
-    let gpu = Gpu::new().expect("opening the adapter");
-    if gpu.is_none() {
-        if std::env::var("TABLETDEM_REQUIRE_GPU").is_ok_and(|v| v == "1") {
-            panic!("no GPU adapter found and TABLETDEM_REQUIRE_GPU=1");
-        }
-        eprintln!("SKIPPED: no GPU adapter found (install mesa-vulkan-drivers for lavapipe)");
-    }
-    gpu
-}
 
 #[test]
 fn every_composed_module_validates() {
@@ -147,7 +137,7 @@ fn law_cases(n: usize) -> (Vec<GpuLawCase>, Vec<GpuPairParams>, Vec<LudingParams
 
 #[test]
 fn wgsl_contact_law_matches_the_rust_law_on_ten_thousand_cases() {
-    let Some(gpu) = gpu() else { return };
+    let Some(gpu) = common::gpu() else { return };
     let (cases, gpu_params, params) = law_cases(12_000);
     let results = run_law_table(&gpu, &cases, &gpu_params).unwrap();
     assert_eq!(results.len(), cases.len());
@@ -202,7 +192,7 @@ fn wgsl_contact_law_matches_the_rust_law_on_ten_thousand_cases() {
 
 #[test]
 fn double_single_positions_advance_by_sub_ulp_steps() {
-    let Some(gpu) = gpu() else { return };
+    let Some(gpu) = common::gpu() else { return };
     // SPEC §5: z = 1.5 mm, v = 1 mm/s, dt = 1e-8 s: 1e-11 m per step, below one f32 ulp
     // (1.2e-10 m). 100,000 steps must move it by 1e-6 m.
     let step = 1e-3f32 * 1e-8;

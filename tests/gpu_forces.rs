@@ -6,24 +6,12 @@ mod common;
 use glam::DVec3;
 use tabletdem::engine::cpu;
 use tabletdem::engine::gpu::forces::{round_to_gpu_state, GpuForces};
-use tabletdem::engine::gpu::Gpu;
 use tabletdem::protocol::compaction::load_to_target;
 use tabletdem::protocol::packing::generate_packing;
 
-fn gpu() -> Option<Gpu> {
-    let gpu = Gpu::new().expect("opening the adapter");
-    if gpu.is_none() {
-        if std::env::var("TABLETDEM_REQUIRE_GPU").is_ok_and(|v| v == "1") {
-            panic!("no GPU adapter found and TABLETDEM_REQUIRE_GPU=1");
-        }
-        eprintln!("SKIPPED: no GPU adapter found (install mesa-vulkan-drivers for lavapipe)");
-    }
-    gpu
-}
-
 #[test]
 fn double_single_positions_move_by_sub_ulp_steps_through_the_integrate_stage() {
-    let Some(gpu) = gpu() else { return };
+    let Some(gpu) = common::gpu() else { return };
     // SPEC §5: z = 1.5 mm at 1 mm/s with dt = 1e-8 s advances 1e-11 m a step, below one f32
     // ulp (1.2e-10 m); after 100,000 steps the particle must have moved 1e-6 m.
     let mut p = tabletdem::engine::state::Particles::default();
@@ -51,7 +39,7 @@ fn rms_relative(a: &[DVec3], b: &[DVec3]) -> f64 {
 
 #[test]
 fn forces_and_steps_on_a_compacted_5000_particle_packing_match_the_cpu() {
-    let Some(gpu) = gpu() else { return };
+    let Some(gpu) = common::gpu() else { return };
     // A PH101/CCS blend loaded to 100 MPa (mass scaling only to get there quickly).
     let setup = common::setup(
         r#"

@@ -3,6 +3,7 @@
 
 use glam::DVec3;
 use tabletdem::config::{Config, Setup};
+use tabletdem::engine::gpu::Gpu;
 use tabletdem::engine::state::{die_walls, Particles, SimParams, Walls};
 use tabletdem::engine::Simulation;
 use tabletdem::physics::contact::WallLaw;
@@ -88,4 +89,17 @@ pub fn simulation(
     params: SimParams,
 ) -> Simulation {
     Simulation::new(particles, walls, PairTable::new(&[m], None), params)
+}
+
+/// The best GPU adapter, or `None` with a visible SKIPPED message; with
+/// TABLETDEM_REQUIRE_GPU=1 a missing adapter fails the test instead.
+pub fn gpu() -> Option<Gpu> {
+    let gpu = Gpu::new().expect("opening the adapter");
+    if gpu.is_none() {
+        if std::env::var("TABLETDEM_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+            panic!("no GPU adapter found and TABLETDEM_REQUIRE_GPU=1");
+        }
+        eprintln!("SKIPPED: no GPU adapter found (install mesa-vulkan-drivers for lavapipe)");
+    }
+    gpu
 }
