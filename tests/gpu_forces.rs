@@ -108,6 +108,35 @@ fn forces_and_steps_on_a_compacted_5000_particle_packing_match_the_cpu() {
     );
     assert!(f_err <= 1e-4, "force RMS relative difference {f_err:e}");
     assert!(t_err <= 1e-4, "torque RMS relative difference {t_err:e}");
+    // The reduce stage: wall totals and contact counts against the CPU's, and the same
+    // bits on a second run (fixed summation order).
+    let red = g.reduce(&gpu).unwrap();
+    assert_eq!(g.reduce(&gpu).unwrap(), red, "reduce is deterministic");
+    let cpu_red = cpu::reduce(&sim.forces);
+    for w in 0..3 {
+        let f = DVec3::new(
+            red.wall[w][0] as f64,
+            red.wall[w][1] as f64,
+            red.wall[w][2] as f64,
+        );
+        let want = cpu_red.force[w];
+        assert!(
+            (f - want).length() <= 1e-4 * want.length() + 1e-12,
+            "wall {w}: {f} vs {want}"
+        );
+        assert_eq!(
+            red.wall[w][3] as u32, cpu_red.contacts[w],
+            "wall {w} contacts"
+        );
+    }
+    assert!(
+        cpu_red.contacts.iter().all(|&c| c > 100),
+        "{:?}",
+        cpu_red.contacts
+    );
+    let radial = red.die_radial as f64;
+    assert!((radial - cpu_red.die_radial_n).abs() <= 1e-4 * cpu_red.die_radial_n);
+
     // 200 full steps on both engines from the same state (the list stays valid: particles
     // move far less than half the skin at dt = 1e-8 s).
     let steps = 200;
@@ -142,6 +171,13 @@ fn forces_and_steps_on_a_compacted_5000_particle_packing_match_the_cpu() {
     assert!(
         x_err <= 1e-4,
         "displacement RMS relative difference {x_err:e}"
+    );
+    // Largest displacement since the build, as the rebuild criterion sees it.
+    let d_gpu = stepper.reduce(&gpu).unwrap().max_displacement as f64;
+    let d_cpu = cpu::max_displacement(&cpu_sim.particles, &cpu_sim.neighbours);
+    assert!(
+        (d_gpu - d_cpu).abs() <= 1e-4 * d_cpu + 1e-12,
+        "max displacement {d_gpu:e} vs {d_cpu:e}"
     );
     // Both copies of every contact carry the same history on the GPU (canonical order).
     let nl = &before.neighbours;

@@ -8,7 +8,7 @@ use glam::{DVec3, Vec4};
 
 use super::device::Gpu;
 use super::kernels::{read_buffer, storage, uniform, Kernel};
-use super::layout::{GpuEntry, GpuPairParams, GpuStepParams, GpuWall};
+use super::layout::{GpuEntry, GpuPairParams, GpuReduction, GpuStepParams, GpuWall};
 use crate::engine::state::NUM_WALLS;
 use crate::engine::Simulation;
 use crate::error::Result;
@@ -19,6 +19,11 @@ pub struct GpuForces {
     bind: wgpu::BindGroup,
     integrate: Kernel,
     integrate_bind: wgpu::BindGroup,
+    reduce_partials: Kernel,
+    reduce_partials_bind: wgpu::BindGroup,
+    reduce_final: Kernel,
+    reduce_final_bind: wgpu::BindGroup,
+    reduction: wgpu::Buffer,
     n: u32,
     pub pos_hi: wgpu::Buffer,
     pub pos_lo: wgpu::Buffer,
@@ -161,6 +166,44 @@ impl GpuForces {
                 &b_wall_force,
             ],
         );
+        // Reference positions and radii of the last neighbour build (for max displacement).
+        let (mut ref_hi, mut ref_lo) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for i in 0..n {
+            let (pos, r) = match (
+                sim.neighbours.ref_pos.get(i),
+                sim.neighbours.ref_radius.get(i),
+            ) {
+                (Some(p), Some(r)) => (*p, *r),
+                _ => (p.pos[i], p.radius[i]),
+            };
+            let (h, l) = split_ds(pos);
+            ref_hi.push(h.extend(r as f32));
+            ref_lo.push(l.extend(0.0));
+        }
+        let b_ref_hi = storage(gpu, "ref_hi", &ref_hi);
+        let b_ref_lo = storage(gpu, "ref_lo", &ref_lo);
+        let b_partials = storage(
+            gpu,
+            "partials",
+            &vec![GpuReduction::default(); n.div_ceil(64).max(1)],
+        );
+        let b_reduction = storage(gpu, "reduction", &[GpuReduction::default()]);
+        let reduce_partials = Kernel::new(gpu, "reduce_partials")?;
+        let reduce_partials_bind = reduce_partials.bind(
+            gpu,
+            &[
+                &b_params,
+                &b_wall_force,
+                &b_hi,
+                &b_lo,
+                &b_ref_hi,
+                &b_ref_lo,
+                &b_partials,
+            ],
+        );
+        let reduce_final = Kernel::new(gpu, "reduce_final")?;
+        let reduce_final_bind =
+            reduce_final.bind_at(gpu, &[(0, &b_params), (6, &b_partials), (7, &b_reduction)]);
         let integrate = Kernel::new(gpu, "integrate")?;
         let integrate_bind = integrate.bind(
             gpu,
@@ -173,6 +216,11 @@ impl GpuForces {
             bind,
             integrate,
             integrate_bind,
+            reduce_partials,
+            reduce_partials_bind,
+            reduce_final,
+            reduce_final_bind,
+            reduction: b_reduction,
             n: n as u32,
             pos_hi: b_hi,
             pos_lo: b_lo,
@@ -219,6 +267,25 @@ impl GpuForces {
             left -= k;
         }
         Ok(())
+    }
+
+    /// The reduce stage over the current wall reactions and positions, read back.
+    pub fn reduce(&self, gpu: &Gpu) -> Result<GpuReduction> {
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("reduce"),
+            });
+        self.reduce_partials.dispatch(
+            gpu,
+            &mut encoder,
+            &self.reduce_partials_bind,
+            self.n.max(1),
+        )?;
+        self.reduce_final
+            .dispatch(gpu, &mut encoder, &self.reduce_final_bind, 1)?;
+        gpu.queue.submit([encoder.finish()]);
+        Ok(read_buffer::<GpuReduction>(gpu, &self.reduction)?[0])
     }
 
     /// Positions (hi + lo, in f64) and velocities read back.

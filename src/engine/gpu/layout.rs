@@ -233,6 +233,17 @@ impl GpuStepParams {
     }
 }
 
+/// Mirrors `Reduction` in reduce.wgsl: wall totals and the largest displacement.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuReduction {
+    /// Per wall: total force on it (xyz, N) and the number of particles touching it (w).
+    pub wall: [[f32; 4]; 3],
+    pub die_radial: f32,
+    pub max_displacement: f32,
+    pub _pad: [f32; 2],
+}
+
 /// Size and field offsets of a Rust mirror, named as in WGSL.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RustLayout {
@@ -295,6 +306,11 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
         (
             "forces",
             layout!(GpuPairParams, "PairParams", [k1 => "k1", mu => "mu"]),
+        ),
+        (
+            "reduce_partials",
+            layout!(GpuReduction, "Reduction", [wall => "wall", die_radial => "die_radial",
+                max_displacement => "max_displacement"]),
         ),
         (
             "ds_advance",

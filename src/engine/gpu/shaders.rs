@@ -12,6 +12,8 @@ pub const CONTACT: &str = include_str!("../../../shaders/contact.wgsl");
 pub const FORCES: &str = include_str!("../../../shaders/forces.wgsl");
 /// Stage 4: integrate.
 pub const INTEGRATE: &str = include_str!("../../../shaders/integrate.wgsl");
+/// Stage 5: reduce (two entry points, `reduce_partials` and `reduce_final`).
+pub const REDUCE: &str = include_str!("../../../shaders/reduce.wgsl");
 /// Diagnostic kernel: the normal law over a table of cases.
 pub const LAW_TABLE: &str = include_str!("../../../shaders/law_table.wgsl");
 /// Diagnostic kernel: double-single accumulation.
@@ -33,6 +35,14 @@ pub const MODULES: &[ModuleSource] = &[
     ModuleSource {
         name: "integrate",
         parts: &[TYPES, DS, INTEGRATE],
+    },
+    ModuleSource {
+        name: "reduce_partials",
+        parts: &[TYPES, REDUCE],
+    },
+    ModuleSource {
+        name: "reduce_final",
+        parts: &[TYPES, REDUCE],
     },
     ModuleSource {
         name: "law_table",

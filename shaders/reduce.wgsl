@@ -1,0 +1,89 @@
+// Stage 5, reduce: wall forces, wall contact counts, the die's radial force and the largest
+// displacement since the last neighbour build, in two passes with a fixed summation order
+// (per-workgroup tree, then one workgroup over the partials): deterministic, no float
+// atomics. The twin of engine::cpu::reduce and max_displacement. Needs types.wgsl.
+
+// Per-workgroup partial sums, and the final result (mirrors engine::gpu::layout::GpuReduction).
+struct Reduction {
+    // xyz: total force on wall k, w: number of particles touching it.
+    wall: array<vec4<f32>, 3>,
+    die_radial: f32,
+    max_displacement: f32,
+    _pad0: f32,
+    _pad1: f32,
+}
+
+@group(0) @binding(0) var<uniform> params: StepParams;
+@group(0) @binding(1) var<storage, read> wall_force: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> pos_hi: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> pos_lo: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> ref_hi: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> ref_lo: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> partials: array<Reduction>;
+@group(0) @binding(7) var<storage, read_write> result: array<Reduction, 1>;
+
+var<workgroup> scratch: array<Reduction, 64>;
+
+fn zero_reduction() -> Reduction {
+    return Reduction(array<vec4<f32>, 3>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0)), 0.0, 0.0, 0.0, 0.0);
+}
+
+fn combine(a: Reduction, b: Reduction) -> Reduction {
+    return Reduction(
+        array<vec4<f32>, 3>(a.wall[0] + b.wall[0], a.wall[1] + b.wall[1], a.wall[2] + b.wall[2]),
+        a.die_radial + b.die_radial,
+        max(a.max_displacement, b.max_displacement),
+        0.0,
+        0.0,
+    );
+}
+
+// Tree reduction of scratch[0..64] into scratch[0], same order on every run.
+fn tree(t: u32) {
+    for (var stride = 32u; stride > 0u; stride = stride / 2u) {
+        workgroupBarrier();
+        if (t < stride) {
+            scratch[t] = combine(scratch[t], scratch[t + stride]);
+        }
+    }
+    workgroupBarrier();
+}
+
+@compute @workgroup_size(64)
+fn reduce_partials(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let i = gid.x;
+    var r = zero_reduction();
+    if (i < params.n_particles) {
+        for (var w = 0u; w < 3u; w = w + 1u) {
+            let f = wall_force[3u * i + w].xyz;
+            var touching = 0.0;
+            if (any(f != vec3<f32>(0.0))) {
+                touching = 1.0;
+            }
+            r.wall[w] = vec4<f32>(f, touching);
+        }
+        let radial = wall_force[3u * i + 2u].xy;
+        r.die_radial = sqrt(dot(radial, radial));
+        let d = (pos_hi[i].xyz - ref_hi[i].xyz) + (pos_lo[i].xyz - ref_lo[i].xyz);
+        r.max_displacement = length(d) + abs(pos_hi[i].w - ref_hi[i].w);
+    }
+    scratch[lid.x] = r;
+    tree(lid.x);
+    if (lid.x == 0u) {
+        partials[wid.x] = scratch[0];
+    }
+}
+
+@compute @workgroup_size(64)
+fn reduce_final(@builtin(local_invocation_id) lid: vec3<u32>) {
+    let groups = (params.n_particles + 63u) / 64u;
+    var r = zero_reduction();
+    for (var g = lid.x; g < groups; g = g + 64u) {
+        r = combine(r, partials[g]);
+    }
+    scratch[lid.x] = r;
+    tree(lid.x);
+    if (lid.x == 0u) {
+        result[0] = scratch[0];
+    }
+}
