@@ -74,6 +74,14 @@ pub struct Gpu {
 }
 
 impl Gpu {
+    /// Blocks until all submitted work has finished.
+    pub fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| Error::Run(format!("GPU poll failed: {e}")))
+    }
+
     /// Opens the best adapter; `Ok(None)` when there is none.
     pub fn new() -> Result<Option<Gpu>> {
         let Some(adapter) = sorted_adapters()

@@ -1,6 +1,7 @@
-//! CPU engine throughput on a dense compacted packing (~10,000 PH101 spheres loaded to
-//! ~100 MPa in the 1 mm die), in particle-steps per second; plus the voxel porosity and the
-//! neighbour rebuild. Results go into docs/performance.md.
+//! Engine throughput on a dense compacted packing (~10,000 PH101 spheres loaded to ~100 MPa
+//! in the 1 mm die), in particle-steps per second: the CPU step, the GPU forces + integrate
+//! step (when an adapter exists), the neighbour rebuild and the voxel porosity. Results go
+//! into docs/performance.md.
 //!
 //! The dense state is built once (packing, then loading with mass scaling) and cached under
 //! target/bench-cache/; the timed steps use the article's dt = 1e-8 s without mass scaling.
@@ -94,6 +95,29 @@ fn engine(c: &mut Criterion) {
     g.bench_function("step_dense_10k", |b| b.iter(|| sim.step()));
     g.bench_function("rebuild_dense_10k", |b| b.iter(|| sim.rebuild()));
     g.finish();
+
+    if let Ok(Some(gpu)) = tabletdem::engine::gpu::Gpu::new() {
+        eprintln!(
+            "GPU adapter: {} ({})",
+            gpu.adapter.name, gpu.adapter.device_type
+        );
+        // 100 steps per iteration, one submission each 1,000 steps, waiting at the end.
+        const STEPS: u64 = 100;
+        let stepper =
+            tabletdem::engine::gpu::forces::GpuForces::upload(&gpu, &sim).expect("upload");
+        let mut g = c.benchmark_group("gpu_engine");
+        g.sample_size(10);
+        g.throughput(Throughput::Elements(STEPS * sim.particles.len() as u64));
+        g.bench_function("forces_integrate_dense_10k", |b| {
+            b.iter(|| {
+                stepper.steps(&gpu, STEPS).expect("steps");
+                gpu.wait().expect("wait");
+            })
+        });
+        g.finish();
+    } else {
+        eprintln!("no GPU adapter: GPU benchmarks skipped");
+    }
 
     let mut g = c.benchmark_group("analysis");
     g.sample_size(10);
