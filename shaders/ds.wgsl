@@ -30,16 +30,6 @@ fn ds_add_f32(a: vec2<f32>, b: f32) -> vec2<f32> {
     return quick_two_sum(s.x, s.y + a.y);
 }
 
-// (a − b) as one f32: (hi_a − hi_b) + (lo_a − lo_b), exact for nearby values.
-fn ds_diff(a: vec2<f32>, b: vec2<f32>) -> f32 {
-    return (a.x - b.x) + (a.y - b.y);
-}
-
-// Component-wise (a − b) of two double-single vectors given as hi and lo parts.
-fn ds_diff3(a_hi: vec3<f32>, a_lo: vec3<f32>, b_hi: vec3<f32>, b_lo: vec3<f32>) -> vec3<f32> {
-    return (a_hi - b_hi) + (a_lo - b_lo);
-}
-
 // Dekker's TwoProduct without fma: p + e == a·b exactly (splitting at 2^12 + 1).
 fn two_prod(a: f32, b: f32) -> vec2<f32> {
     let p = (a * b) * ds_one;
