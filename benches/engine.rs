@@ -13,6 +13,7 @@ use glam::{DVec2, DVec3};
 use tabletdem::analysis::porosity::{voxel_porosity, Region};
 use tabletdem::config::{Config, Setup};
 use tabletdem::engine::state::{die_walls, Particles, UPPER_PUNCH};
+use tabletdem::engine::Device;
 use tabletdem::engine::Simulation;
 use tabletdem::io::packing::{read_packing, write_packing};
 use tabletdem::protocol::compaction::load_to_target;
@@ -60,8 +61,8 @@ fn dense_state(setup: &Setup) -> (Particles, f64) {
         "building the dense 10k state (once; cached in {})",
         dir.display()
     );
-    let (packing, _) = generate_packing(setup, false).expect("packing");
-    let sim = load_to_target(setup, packing, false).expect("loading");
+    let (packing, _) = generate_packing(setup, &Device::Cpu, false).expect("packing");
+    let sim = load_to_target(setup, packing, &Device::Cpu, false).expect("loading");
     std::fs::create_dir_all(&dir).expect("cache dir");
     write_packing(&file, &to_packed(&sim.particles, setup)).expect("cache");
     let z = sim.walls[UPPER_PUNCH].position_m;
@@ -104,13 +105,14 @@ fn engine(c: &mut Criterion) {
         // 100 steps per iteration, one submission each 1,000 steps, waiting at the end.
         const STEPS: u64 = 100;
         let stepper =
-            tabletdem::engine::gpu::forces::GpuForces::upload(&gpu, &sim).expect("upload");
+            tabletdem::engine::gpu::GpuSimulation::upload(&gpu, &sim, None, &Default::default())
+                .expect("upload");
         let mut g = c.benchmark_group("gpu_engine");
         g.sample_size(10);
         g.throughput(Throughput::Elements(STEPS * sim.particles.len() as u64));
         g.bench_function("forces_integrate_dense_10k", |b| {
             b.iter(|| {
-                stepper.steps(&gpu, STEPS).expect("steps");
+                stepper.raw_steps(&gpu, STEPS).expect("steps");
                 gpu.wait().expect("wait");
             })
         });

@@ -3,16 +3,6 @@
 // (per-workgroup tree, then one workgroup over the partials): deterministic, no float
 // atomics. The twin of engine::cpu::reduce and max_displacement. Needs types.wgsl.
 
-// Per-workgroup partial sums, and the final result (mirrors engine::gpu::layout::GpuReduction).
-struct Reduction {
-    // xyz: total force on wall k, w: number of particles touching it.
-    wall: array<vec4<f32>, 3>,
-    die_radial: f32,
-    max_displacement: f32,
-    _pad0: f32,
-    _pad1: f32,
-}
-
 @group(0) @binding(0) var<uniform> params: StepParams;
 @group(0) @binding(1) var<storage, read> wall_force: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> pos_hi: array<vec4<f32>>;

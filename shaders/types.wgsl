@@ -65,3 +65,90 @@ struct StepParams {
     _pad0: u32,
     _pad1: u32,
 }
+
+// Per-workgroup partial sums, and the final result (mirrors engine::gpu::layout::GpuReduction).
+struct Reduction {
+    // xyz: total force on wall k, w: number of particles touching it.
+    wall: array<vec4<f32>, 3>,
+    die_radial: f32,
+    max_displacement: f32,
+    _pad0: f32,
+    _pad1: f32,
+}
+
+// The cell grid of the bin stage (mirrors engine::gpu::layout::GpuGrid). Positions outside
+// it are clamped into the border cells, which keeps every pair within one cell of each
+// other (clamping is 1-Lipschitz), so the search stays complete.
+struct Grid {
+    origin: vec3<f32>,
+    cell: f32,
+    dims: vec3<u32>,
+    n_cells: u32,
+}
+
+// Parameters of the neighbours stage (mirrors engine::gpu::layout::GpuListParams).
+struct ListParams {
+    skin: f32,
+    // Entries the list buffers hold.
+    capacity: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+// Host-set parameters of the control stage (mirrors engine::gpu::layout::GpuControlParams).
+struct ControlParams {
+    dt: f32,
+    // Die cross-section (m²), target pressure (Pa), planned stroke end (m).
+    area: f32,
+    target_pa: f32,
+    stroke_end: f32,
+    mean_speed: f32,
+    stroke_time: f32,
+    floor_fraction: f32,
+    half_skin: f32,
+    // 0 constant, 1 sinusoidal.
+    profile: u32,
+    // 1 while the upper punch is under the loading/unloading control.
+    punch: u32,
+    // Workgroup counts of the indirect dispatches (see ARG_* in control.wgsl).
+    groups_n: u32,
+    groups_cells: u32,
+    blocks_cells: u32,
+    blocks_n: u32,
+    groups_commit: u32,
+    _pad0: u32,
+}
+
+// Device-side state of the control stage (mirrors engine::gpu::layout::GpuControl).
+struct Control {
+    // Steps done.
+    step: u32,
+    // 0 loading, 1 unloading, 2 free (no punch control).
+    phase: u32,
+    phase_start: u32,
+    // Loading steps before the turn.
+    turn_steps: u32,
+    // 0 none, 1 target reached, 2 punch lost contact, 3 stroke end, 4 list overflow.
+    event: u32,
+    halted: u32,
+    // Rebuild the neighbour list at the start of the next step.
+    rebuild: u32,
+    builds: u32,
+    // Entries a rebuild needed when it overflowed.
+    needed: u32,
+    _pad0: u32,
+    peak_pressure: f32,
+    pressure: f32,
+}
+
+// Indirect dispatch arguments written by the control stage for the next step, three u32
+// (x, y, z workgroups) per slot; x = 0 skips the dispatch. Halting zeroes every slot.
+const ARG_STEP: u32 = 0u;          // forces, integrate, reduce_partials: groups_n
+const ARG_ONE: u32 = 1u;           // reduce_final: 1
+const ARG_CELLS: u32 = 2u;         // bin_clear: groups_cells      (rebuild steps only)
+const ARG_REBUILD_N: u32 = 3u;     // bin_count, bin_scatter, neighbours_count/fill: groups_n
+const ARG_SCAN_CELLS: u32 = 4u;    // scan_blocks, scan_add over the cells: blocks_cells
+const ARG_SCAN_ONE: u32 = 5u;      // scan_sums: 1
+const ARG_SCAN_N: u32 = 6u;        // scan_blocks, scan_add over the list lengths: blocks_n
+const ARG_COMMIT: u32 = 7u;        // neighbours_commit: groups_commit
+const ARG_SLOTS: u32 = 8u;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 
 use tabletdem::config::{Config, Setup};
+use tabletdem::engine::{Backend, Device};
 use tabletdem::io::packing::write_packing;
 use tabletdem::protocol::packing::{generate_packing, to_packed};
 use tabletdem::protocol::run::{dt_warning, run_compaction, RunOptions, RunSummary};
@@ -68,6 +69,9 @@ struct CommonArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Engine: `auto` (a GPU adapter if there is one, else the CPU), `gpu` or `cpu`.
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
 }
 
 #[derive(Args)]
@@ -148,6 +152,7 @@ fn print_summary(s: &RunSummary, dir: &Path) {
             p.volume
         );
     }
+    println!("  engine: {}", c.device);
     println!("  outputs in {}", dir.display());
 }
 
@@ -213,7 +218,11 @@ fn execute(cli: Cli) -> Result<()> {
             if output.exists() && !force {
                 return Err(Error::OutputExists(output));
             }
-            let (particles, report) = generate_packing(&setup, !common.quiet)?;
+            let device = Device::open(common.backend)?;
+            if !common.quiet {
+                eprintln!("engine: {}", device.describe());
+            }
+            let (particles, report) = generate_packing(&setup, &device, !common.quiet)?;
             write_packing(&output, &to_packed(&particles, &setup))?;
             println!(
                 "{} spheres, fill height {:.3} mm, solid fraction {:.3} → {}",
@@ -238,6 +247,7 @@ fn run_command(config: Option<&Path>, run: RunArgs) -> Result<()> {
         force: run.force,
         progress: !run.common.quiet,
         packing_file: run.packing,
+        backend: run.common.backend,
     };
     let summary = run_compaction(&setup, &opts)?;
     print_summary(&summary, &output);

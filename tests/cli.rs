@@ -181,3 +181,35 @@ fn existing_output_directory_is_not_overwritten() {
     );
     assert_eq!(std::fs::read_dir(&out).unwrap().count(), 1);
 }
+
+#[test]
+fn backend_flag_selects_the_engine_and_refuses_unknown_names() {
+    let dir = tempfile::tempdir().unwrap();
+    // Coarse numerics: this test is about the flag, not the physics.
+    let quick =
+        format!("{GOOD}[numerics]\ndt_s = 1e-6\nmass_scaling = 1e4\noutput_interval_s = 1e-4\n");
+    let (code, err) = compact(dir.path(), &quick, &["--backend", "quantum"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("invalid value 'quantum' for '--backend") && err.contains("auto, gpu, cpu"),
+        "{err}"
+    );
+    let cfg = dir.path().join("c.toml");
+    let out = dir.path().join("cpu");
+    let o = Command::new(BIN)
+        .args([
+            "compact",
+            cfg.to_str().unwrap(),
+            "--quiet",
+            "--backend",
+            "cpu",
+            "--output",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(summary.contains("\"backend\": \"cpu\""), "{summary}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("engine: CPU"));
+}

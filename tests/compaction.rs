@@ -3,6 +3,7 @@
 mod common;
 
 use common::*;
+use tabletdem::engine::Device;
 use tabletdem::protocol::compaction::{compact, COLUMNS};
 use tabletdem::protocol::packing::generate_packing;
 
@@ -14,8 +15,8 @@ fn column(series: &tabletdem::io::series::Series, name: &str) -> Vec<f64> {
 #[test]
 fn small_compaction_reaches_target_and_unloads_out_of_contact() {
     let s = small_tablet(600, 0.4, 100.0);
-    let (packing, _) = generate_packing(&s, false).unwrap();
-    let out = compact(&s, packing, false).unwrap();
+    let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
+    let out = compact(&s, packing, &Device::Cpu, false).unwrap();
     let sum = &out.summary;
     // Force control turns on the first step at or above the target: within one step's rise.
     assert!(
@@ -74,8 +75,8 @@ fn one_and_two_threads_give_identical_results() {
             .build()
             .unwrap();
         pool.install(|| {
-            let (packing, _) = generate_packing(&s, false).unwrap();
-            compact(&s, packing, false).unwrap()
+            let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
+            compact(&s, packing, &Device::Cpu, false).unwrap()
         })
     };
     let (a, b) = (run(1), run(2));

@@ -4,8 +4,10 @@
 mod common;
 
 use glam::DVec3;
+use tabletdem::engine::control::ControlState;
 use tabletdem::engine::cpu;
-use tabletdem::engine::gpu::forces::{round_to_gpu_state, GpuForces};
+use tabletdem::engine::gpu::simulation::{round_to_gpu_state, GpuSimulation};
+use tabletdem::engine::Device;
 use tabletdem::protocol::compaction::load_to_target;
 use tabletdem::protocol::packing::generate_packing;
 
@@ -19,8 +21,8 @@ fn double_single_positions_move_by_sub_ulp_steps_through_the_integrate_stage() {
     p.vel[0] = DVec3::new(0.0, 0.0, 1e-3);
     let m = common::material(1e4, 1.4e5, 1e3, 0.999, 2e3, 0.0, 0.41);
     let sim = common::simulation(p, common::no_walls(), m, common::bare_params(1e-8));
-    let g = GpuForces::upload(&gpu, &sim).unwrap();
-    g.steps(&gpu, 100_000).unwrap();
+    let g = GpuSimulation::upload(&gpu, &sim, None, &ControlState::default()).unwrap();
+    g.raw_steps(&gpu, 100_000).unwrap();
     let (pos, vel) = g.read_motion(&gpu).unwrap();
     let moved = pos[0].z - (1.5e-3f32 as f64);
     assert!((moved - 1e-6).abs() <= 1e-4 * 1e-6, "moved {moved:e} m");
@@ -54,8 +56,8 @@ fn forces_and_steps_on_a_compacted_5000_particle_packing_match_the_cpu() {
         output_interval_s = 1e-4
         "#,
     );
-    let (packing, _) = generate_packing(&setup, false).unwrap();
-    let mut sim = load_to_target(&setup, packing, false).unwrap();
+    let (packing, _) = generate_packing(&setup, &Device::Cpu, false).unwrap();
+    let mut sim = load_to_target(&setup, packing, &Device::Cpu, false).unwrap();
     // Small steps (mass scaling kept from the loading, so the state stays quiet) and a
     // fresh list, valid for the steps below.
     sim.params.dt_s = 1e-8;
@@ -73,8 +75,8 @@ fn forces_and_steps_on_a_compacted_5000_particle_packing_match_the_cpu() {
         &sim.params,
         &mut sim.forces,
     );
-    let g = GpuForces::upload(&gpu, &before).unwrap();
-    g.run(&gpu).unwrap();
+    let g = GpuSimulation::upload(&gpu, &before, None, &ControlState::default()).unwrap();
+    g.forces(&gpu).unwrap();
     let out = g.read(&gpu).unwrap();
 
     // Identical contact sets (pairs and walls).
@@ -149,8 +151,8 @@ fn forces_and_steps_on_a_compacted_5000_particle_packing_match_the_cpu() {
         cpu_sim.neighbours.builds, builds,
         "no rebuild within the test"
     );
-    let stepper = GpuForces::upload(&gpu, &before).unwrap();
-    stepper.steps(&gpu, steps).unwrap();
+    let stepper = GpuSimulation::upload(&gpu, &before, None, &ControlState::default()).unwrap();
+    stepper.raw_steps(&gpu, steps).unwrap();
     let (pos, _) = stepper.read_motion(&gpu).unwrap();
     let moved_gpu: Vec<DVec3> = pos
         .iter()

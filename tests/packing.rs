@@ -4,13 +4,14 @@ mod common;
 
 use common::*;
 use tabletdem::config::Config;
+use tabletdem::engine::Device;
 use tabletdem::io::packing::{parse_packing, to_csv};
 use tabletdem::protocol::packing::{from_packed, generate_packing, to_packed};
 
 #[test]
 fn small_packing_is_loose_random_inside_the_die_and_reproducible() {
     let s = small_tablet(1500, 0.6, 100.0);
-    let (a, report) = generate_packing(&s, false).unwrap();
+    let (a, report) = generate_packing(&s, &Device::Cpu, false).unwrap();
     assert_eq!(a.len(), 1500);
     assert!(
         (0.52..=0.60).contains(&report.solid_fraction),
@@ -31,11 +32,11 @@ fn small_packing_is_loose_random_inside_the_die_and_reproducible() {
             "sphere {i} below the punch"
         );
     }
-    let (b, _) = generate_packing(&s, false).unwrap();
+    let (b, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
     assert_eq!(a, b, "same seed, same packing");
     let mut other = s.config.clone();
     other.numerics.seed += 1;
-    let (c, _) = generate_packing(&other.validate().unwrap(), false).unwrap();
+    let (c, _) = generate_packing(&other.validate().unwrap(), &Device::Cpu, false).unwrap();
     assert_ne!(a.pos, c.pos, "another seed, another packing");
     // CSV round trip is exact.
     let back = from_packed(
@@ -57,7 +58,7 @@ fn largest_formulation_fits_the_3_mm_die() {
         .validate()
         .unwrap();
     assert_eq!(s.counts, vec![11_117]);
-    let (p, report) = generate_packing(&s, false).unwrap();
+    let (p, report) = generate_packing(&s, &Device::Cpu, false).unwrap();
     assert!(
         report.max_top_m <= s.config.die.height_m,
         "fill top {} mm above the die height {} mm",

@@ -1,4 +1,5 @@
 //! Diagnostics that only read the state: voxel porosity (SPEC §10.1) and tablet dimensions.
 
+pub mod clusters;
 pub mod height;
 pub mod porosity;

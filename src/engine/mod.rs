@@ -4,10 +4,13 @@
 //! same name in [`cpu`] (`bin`, `neighbours`, `forces`, `integrate`, `reduce`), the CPU
 //! reference that the WGSL kernels mirror.
 
+pub mod backend;
+pub mod control;
 pub mod cpu;
 pub mod gpu;
 pub mod pipeline;
 pub mod state;
 
+pub use backend::{Backend, Device, Engine};
 pub use pipeline::Simulation;
 pub use state::*;

@@ -8,20 +8,23 @@ use std::f64::consts::PI;
 use glam::DVec2;
 use serde::Serialize;
 
+use crate::analysis::clusters::contact_clusters;
 use crate::analysis::height::{radial_extent_quantile, top_surface_height};
 use crate::analysis::porosity::{voxel_porosity, Region};
 use crate::config::{Setup, SpeedProfile};
+use crate::engine::control::{self, ControlState, Event, PunchControl};
+pub use crate::engine::control::{PunchProfile, SPEED_FLOOR_FRACTION};
 use crate::engine::state::{die_walls, Particles, DIE_WALL, LOWER_PUNCH, UPPER_PUNCH};
-use crate::engine::Simulation;
+use crate::engine::{Device, Engine, Simulation};
 use crate::error::{Error, Result};
 use crate::io::series::Series;
 use crate::protocol::progress::Progress;
 
-/// Slowest punch speed, as a fraction of the mean (keeps the sine's ends from stalling).
-pub const SPEED_FLOOR_FRACTION: f64 = 0.02;
 /// Quantile of ρ + r used as the tablet radius out of the die (SPEC §13).
 pub const RADIUS_QUANTILE: f64 = 0.99;
-/// The top surface is averaged over cells within this fraction of the radius (SPEC §9).
+/// The top surface is averaged over cells within this fraction of the die radius (SPEC §9),
+/// for every volume definition: a fixed area, so the height does not jump when the measured
+/// tablet radius moves the edge of the averaging area across a cell.
 pub const HEIGHT_AXIS_FRACTION: f64 = 0.5;
 
 /// Phase of the compaction protocol.
@@ -30,35 +33,6 @@ pub enum Phase {
     Loading = 0,
     Unloading = 1,
     Ejection = 2,
-}
-
-/// Punch speed profile over the planned stroke.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PunchProfile {
-    pub kind: SpeedProfile,
-    pub mean_speed_m_per_s: f64,
-    /// Duration of the planned stroke, stroke / mean speed (s).
-    pub stroke_time_s: f64,
-}
-
-impl PunchProfile {
-    /// Speed (m/s, ≥ 0) at time `t_s` since the start of loading. The sinusoidal profile is
-    /// (π/2)·v̄·sin(πt/T): its mean over the planned stroke T is v̄; the punch slows towards
-    /// the end of the planned stroke, as a press does towards its bottom dead centre.
-    pub fn speed(&self, t_s: f64) -> f64 {
-        let v = self.mean_speed_m_per_s;
-        let raw = match self.kind {
-            SpeedProfile::Constant => v,
-            SpeedProfile::Sinusoidal => {
-                if (0.0..=self.stroke_time_s).contains(&t_s) {
-                    0.5 * PI * v * (PI * t_s / self.stroke_time_s).sin()
-                } else {
-                    0.0
-                }
-            }
-        };
-        raw.max(SPEED_FLOOR_FRACTION * v)
-    }
 }
 
 /// Porosity with the volume it refers to.
@@ -94,6 +68,9 @@ pub struct CompactionSummary {
     pub punch_profile: SpeedProfile,
     pub mean_punch_speed_m_per_s: f64,
     pub ejection_settled: bool,
+    /// The engine that ran it (`cpu` or `gpu`) and its description.
+    pub backend: &'static str,
+    pub device: String,
 }
 
 /// Result of a compaction: the time series, the summary and the final state.
@@ -143,11 +120,18 @@ fn stage_volume(sim: &Simulation, die_radius_m: f64, definition: usize) -> (f64,
     let height = if definition == 0 {
         sim.walls[UPPER_PUNCH].position_m - base
     } else {
+        // SPEC §9: the top surface of the largest contact cluster (knocked-off spheres and
+        // bouncing ones are not the tablet's surface).
+        let member = contact_clusters(p, &sim.neighbours).largest_mask();
+        let (pos, radius): (Vec<_>, Vec<_>) = (0..p.len())
+            .filter(|&i| member[i])
+            .map(|i| (p.pos[i], p.radius[i]))
+            .unzip();
         top_surface_height(
-            &p.pos,
-            &p.radius,
+            &pos,
+            &radius,
             DVec2::ZERO,
-            HEIGHT_AXIS_FRACTION * radius,
+            HEIGHT_AXIS_FRACTION * die_radius_m,
             2.0 * mean_d,
             base,
         )
@@ -204,9 +188,10 @@ pub fn stage_porosity(
 pub fn compact(
     setup: &Setup,
     packing: Particles,
+    device: &Device,
     show_progress: bool,
 ) -> Result<CompactionOutcome> {
-    match run_protocol(setup, packing, show_progress, false)? {
+    match run_protocol(setup, packing, device, show_progress, false)? {
         Ended::Ejected(o) => Ok(*o),
         Ended::AtPeak(_) => unreachable!("the full protocol ends after ejection"),
     }
@@ -218,9 +203,10 @@ pub fn compact(
 pub fn load_to_target(
     setup: &Setup,
     packing: Particles,
+    device: &Device,
     show_progress: bool,
 ) -> Result<Simulation> {
-    match run_protocol(setup, packing, show_progress, true)? {
+    match run_protocol(setup, packing, device, show_progress, true)? {
         Ended::AtPeak(mut sim) => {
             sim.walls[UPPER_PUNCH].velocity_m_per_s = 0.0;
             Ok(*sim)
@@ -238,6 +224,7 @@ enum Ended {
 fn run_protocol(
     setup: &Setup,
     packing: Particles,
+    device: &Device,
     show_progress: bool,
     stop_at_peak: bool,
 ) -> Result<Ended> {
@@ -246,7 +233,6 @@ fn run_protocol(
     let area = PI * die_r * die_r;
     let dt = cfg.numerics.dt_s;
     let voxel = cfg.numerics.porosity_voxel_m;
-    let target_pa = cfg.compaction.target_pressure_mpa * 1e6;
     let r_min = packing.radius.iter().copied().fold(f64::INFINITY, f64::min);
     let top = packing
         .pos
@@ -268,17 +254,22 @@ fn run_protocol(
         mean_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
         stroke_time_s: (top - stroke_end) / cfg.compaction.mean_speed_m_per_s,
     };
+    let punch = PunchControl {
+        profile,
+        area_m2: area,
+        target_pa: cfg.compaction.target_pressure_mpa * 1e6,
+        stroke_end_m: stroke_end,
+    };
     let mut walls = die_walls(die_r, top);
     walls[UPPER_PUNCH].enabled = true;
     let params = crate::protocol::sim_params(setup, r_min);
-    let mut sim = Simulation::new(packing, walls, setup.pairs.clone(), params);
+    let sim = Simulation::new(packing, walls, setup.pairs.clone(), params);
+    let mut engine = Engine::new(device, sim, Some(punch), ControlState::loading(0))?;
 
     let output_every = ((cfg.numerics.output_interval_s / dt).round() as u64).max(1);
     let mut series = Series::new(&COLUMNS);
     let mut phase = Phase::Loading;
-    let mut phase_start = 0.0;
-    let mut turn_time = 0.0;
-    let mut peak_pressure = 0.0f64;
+    let mut ejection_start = 0.0;
     let mut at_peak = None;
     let mut after_unloading = None;
     let estimate = (profile.stroke_time_s * 1.3 / dt) as u64
@@ -287,53 +278,55 @@ fn run_protocol(
     let ejection_settled;
 
     loop {
-        let t_phase = sim.time_s - phase_start;
-        sim.walls[UPPER_PUNCH].velocity_m_per_s = match phase {
-            Phase::Loading => -profile.speed(t_phase),
-            Phase::Unloading => profile.speed(turn_time - t_phase),
-            Phase::Ejection => 0.0,
-        };
-        sim.step();
-        let pressure = sim.wall_totals.force[UPPER_PUNCH].z / area;
-        let mut record = sim.steps.is_multiple_of(output_every);
-        match phase {
-            Phase::Loading => {
-                peak_pressure = peak_pressure.max(pressure);
-                if pressure >= target_pa {
-                    if stop_at_peak {
-                        progress.finish();
-                        return Ok(Ended::AtPeak(Box::new(sim)));
-                    }
-                    at_peak = Some((sim.time_s, stage_porosity(&sim, die_r, 0, voxel)));
-                    phase = Phase::Unloading;
-                    turn_time = t_phase;
-                    phase_start = sim.time_s;
-                    record = true;
-                } else if sim.walls[UPPER_PUNCH].position_m <= stroke_end {
-                    return Err(Error::Run(format!(
-                        "target pressure {} MPa not reached by the end of the planned stroke \
-                         (compaction.stroke_end_over_dense_height = {}): {:.1} MPa there",
-                        cfg.compaction.target_pressure_mpa,
-                        cfg.compaction.stroke_end_over_dense_height,
-                        pressure / 1e6
-                    )));
-                }
-            }
-            Phase::Unloading => {
-                if sim.wall_totals.contacts[UPPER_PUNCH] == 0 {
-                    after_unloading = Some(stage_porosity(&sim, die_r, 1, voxel));
-                    // Ejection: remove the punch and the die wall at once.
-                    sim.walls[UPPER_PUNCH].enabled = false;
+        let step = engine.control().step;
+        engine.advance(output_every - step % output_every)?;
+        let c = *engine.control();
+        let mut record = c.step.is_multiple_of(output_every);
+        match c.event {
+            None => {}
+            Some(Event::TargetReached) => {
+                if stop_at_peak {
+                    progress.finish();
+                    let mut sim = engine.into_simulation()?;
                     sim.walls[UPPER_PUNCH].velocity_m_per_s = 0.0;
-                    sim.walls[DIE_WALL].enabled = false;
-                    phase = Phase::Ejection;
-                    phase_start = sim.time_s;
-                    record = true;
+                    return Ok(Ended::AtPeak(Box::new(sim)));
                 }
+                let sim = engine.sync()?;
+                at_peak = Some((sim.time_s, stage_porosity(sim, die_r, 0, voxel)));
+                phase = Phase::Unloading;
+                record = true;
+                engine.set_control(ControlState { event: None, ..c });
             }
-            Phase::Ejection => {}
+            Some(Event::StrokeEnd) => {
+                return Err(Error::Run(format!(
+                    "target pressure {} MPa not reached by the end of the planned stroke \
+                     (compaction.stroke_end_over_dense_height = {}): {:.1} MPa there",
+                    cfg.compaction.target_pressure_mpa,
+                    cfg.compaction.stroke_end_over_dense_height,
+                    c.pressure_pa / 1e6
+                )));
+            }
+            Some(Event::LostContact) => {
+                after_unloading = Some(stage_porosity(engine.sync()?, die_r, 1, voxel));
+                // Ejection: remove the punch and the die wall at once.
+                engine.set_walls(|w| {
+                    w[UPPER_PUNCH].enabled = false;
+                    w[UPPER_PUNCH].velocity_m_per_s = 0.0;
+                    w[DIE_WALL].enabled = false;
+                })?;
+                engine.set_control(ControlState {
+                    event: None,
+                    phase: control::Phase::Free,
+                    phase_start: c.step,
+                    ..c
+                });
+                phase = Phase::Ejection;
+                ejection_start = c.step as f64 * dt;
+                record = true;
+            }
         }
         if record {
+            let sim = engine.sync()?;
             if let Some(i) = sim.first_non_finite() {
                 return Err(Error::Run(format!(
                     "particle {i} has a non-finite state at t = {:e} s (step {})",
@@ -341,14 +334,15 @@ fn run_protocol(
                 )));
             }
             let d = sim.diagnostics();
+            let w = &sim.wall_totals;
+            let pressure = w.force[UPPER_PUNCH].z / area;
             let definition = match phase {
                 Phase::Loading => 0,
-                Phase::Unloading if sim.wall_totals.contacts[UPPER_PUNCH] > 0 => 0,
+                Phase::Unloading if w.contacts[UPPER_PUNCH] > 0 => 0,
                 Phase::Unloading => 1,
                 Phase::Ejection => 2,
             };
-            let porosity = series_porosity(&sim, die_r, definition, voxel);
-            let w = &sim.wall_totals;
+            let porosity = series_porosity(sim, die_r, definition, voxel);
             series.push(vec![
                 sim.time_s,
                 phase as u8 as f64,
@@ -375,7 +369,7 @@ fn run_protocol(
                 )
             });
             if phase == Phase::Ejection {
-                let t_ej = sim.time_s - phase_start;
+                let t_ej = sim.time_s - ejection_start;
                 let settled = t_ej >= cfg.compaction.ejection_min_time_s
                     && d.p99_speed_m_per_s < cfg.compaction.settled_speed_m_per_s;
                 if settled || t_ej >= cfg.compaction.ejection_max_time_s {
@@ -386,10 +380,12 @@ fn run_protocol(
         }
     }
     progress.finish();
+    let peak_pressure_pa = engine.control().peak_pressure_pa;
+    let sim = engine.into_simulation()?;
     let after_ejection = stage_porosity(&sim, die_r, 2, voxel);
     let (time_at_peak, at_peak) = at_peak.expect("loading ends at the peak");
     let summary = CompactionSummary {
-        peak_pressure_mpa: peak_pressure / 1e6,
+        peak_pressure_mpa: peak_pressure_pa / 1e6,
         target_pressure_mpa: cfg.compaction.target_pressure_mpa,
         time_at_peak_s: time_at_peak,
         at_peak,
@@ -406,38 +402,12 @@ fn run_protocol(
         punch_profile: cfg.compaction.profile,
         mean_punch_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
         ejection_settled,
+        backend: device.kind(),
+        device: device.describe(),
     };
     Ok(Ended::Ejected(Box::new(CompactionOutcome {
         series,
         summary,
         sim,
     })))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sinusoidal_profile_has_the_configured_mean_over_the_stroke() {
-        let p = PunchProfile {
-            kind: SpeedProfile::Sinusoidal,
-            mean_speed_m_per_s: 0.026,
-            stroke_time_s: 0.05,
-        };
-        let n = 100_000;
-        let mean: f64 = (0..n)
-            .map(|i| p.speed((i as f64 + 0.5) / n as f64 * 0.05))
-            .sum::<f64>()
-            / n as f64;
-        // The floor adds at most SPEED_FLOOR_FRACTION² of the mean near the ends.
-        assert!((mean / 0.026 - 1.0).abs() < 1e-3, "{mean}");
-        assert!((p.speed(0.025) - 0.5 * PI * 0.026).abs() < 1e-12);
-        assert_eq!(p.speed(0.0), SPEED_FLOOR_FRACTION * 0.026);
-        let c = PunchProfile {
-            kind: SpeedProfile::Constant,
-            ..p
-        };
-        assert_eq!(c.speed(0.3), 0.026);
-    }
 }

@@ -11,9 +11,10 @@ use serde::Serialize;
 use crate::analysis::height::top_surface_height;
 use crate::analysis::porosity::{voxel_porosity, Region, DEFAULT_VOXEL_M};
 use crate::config::Setup;
+use crate::engine::control::ControlState;
 use crate::engine::cpu::bin::bin;
 use crate::engine::state::{die_walls, Particles};
-use crate::engine::Simulation;
+use crate::engine::{Device, Engine, Simulation};
 use crate::error::{Error, Result};
 use crate::io::packing::PackedSphere;
 use crate::physics::timestep::critical_time_step;
@@ -128,7 +129,11 @@ pub fn insert_spheres(
 }
 
 /// Generates the loose packing of `setup` (SPEC §6). Deterministic for a given seed.
-pub fn generate_packing(setup: &Setup, show_progress: bool) -> Result<(Particles, PackingReport)> {
+pub fn generate_packing(
+    setup: &Setup,
+    device: &Device,
+    show_progress: bool,
+) -> Result<(Particles, PackingReport)> {
     let cfg = &setup.config;
     let pk = &cfg.packing;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.numerics.seed);
@@ -177,12 +182,12 @@ pub fn generate_packing(setup: &Setup, show_progress: bool) -> Result<(Particles
     params.local_damping = pk.settle_local_damping;
     params.drag_rate_per_s = drag;
     let walls = die_walls(die_r, column_top);
-    let mut sim = Simulation::new(particles, walls, setup.pairs.clone(), params);
+    let sim = Simulation::new(particles, walls, setup.pairs.clone(), params);
+    let mut engine = Engine::new(device, sim, None, ControlState::default())?;
     let progress = Progress::new("settling", (4.0 * fall_time / dt) as u64, show_progress);
     loop {
-        for _ in 0..CHECK_INTERVAL {
-            sim.step();
-        }
+        engine.advance(CHECK_INTERVAL)?;
+        let sim = engine.sync()?;
         if let Some(i) = sim.first_non_finite() {
             return Err(Error::Run(format!(
                 "packing blew up: particle {i} has a non-finite state at settling step {}",
@@ -211,6 +216,7 @@ pub fn generate_packing(setup: &Setup, show_progress: bool) -> Result<(Particles
         }
     }
     progress.finish();
+    let sim = engine.into_simulation()?;
     let mut particles = sim.particles;
     for v in particles.vel.iter_mut().chain(particles.omega.iter_mut()) {
         *v = DVec3::ZERO;

@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use crate::config::{Material, Setup};
 use crate::engine::state::Particles;
+use crate::engine::{Backend, Device};
 use crate::error::{Error, Result};
 use crate::io::packing::{read_packing, write_packing};
 use crate::io::{check_output_dir, prepare_output_dir, write_atomic, write_json};
@@ -27,6 +28,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Import this packing instead of the config's `packing.file` or a generated one.
     pub packing_file: Option<PathBuf>,
+    /// The engine to run on.
+    pub backend: Backend,
 }
 
 /// `summary.json` of a run.
@@ -47,6 +50,7 @@ pub struct RunSummary {
 pub fn obtain_packing(
     setup: &Setup,
     file: Option<&Path>,
+    device: &Device,
     progress: bool,
 ) -> Result<(Particles, PackingReport)> {
     let file = file.or(setup.config.packing.file.as_deref());
@@ -57,7 +61,7 @@ pub fn obtain_packing(
             let report = measure_packing(&particles, setup.config.die.radius_m);
             Ok((particles, report))
         }
-        None => generate_packing(setup, progress),
+        None => generate_packing(setup, device, progress),
     }
 }
 
@@ -78,14 +82,18 @@ pub fn dt_warning(setup: &Setup) -> Option<String> {
 pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     // Read every input (and make the packing) before creating the output directory.
     check_output_dir(&opts.output, opts.force)?;
+    let device = Device::open(opts.backend)?;
+    if opts.progress {
+        eprintln!("engine: {}", device.describe());
+    }
     let (packing, packing_report) =
-        obtain_packing(setup, opts.packing_file.as_deref(), opts.progress)?;
+        obtain_packing(setup, opts.packing_file.as_deref(), &device, opts.progress)?;
     prepare_output_dir(&opts.output, opts.force)?;
     write_packing(
         &opts.output.join("packing.csv"),
         &to_packed(&packing, setup),
     )?;
-    let outcome = compact(setup, packing, opts.progress)?;
+    let outcome = compact(setup, packing, &device, opts.progress)?;
     let cfg = &setup.config;
     let mut header = vec![
         format!(
@@ -116,7 +124,7 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     let summary = RunSummary {
         name: cfg.name.clone(),
         tabletdem_version: env!("CARGO_PKG_VERSION"),
-        backend: "cpu",
+        backend: device.kind(),
         materials: setup.materials.clone(),
         counts: setup.counts.clone(),
         critical_time_step_s: setup.tc_s,

@@ -103,3 +103,8 @@ pub fn gpu() -> Option<Gpu> {
     }
     gpu
 }
+
+/// The GPU as a run's device (see [`gpu`] for the skip rule).
+pub fn gpu_device() -> Option<tabletdem::engine::Device> {
+    gpu().map(|g| tabletdem::engine::Device::Gpu(Box::new(g)))
+}

@@ -2,12 +2,14 @@
 //! stage of SPEC §11, each a function of the stage's name.
 
 pub mod bin;
+pub mod control;
 pub mod forces;
 pub mod integrate;
 pub mod neighbours;
 pub mod reduce;
 
 pub use bin::{bin, CellGrid};
+pub use control::control;
 pub use forces::forces;
 pub use integrate::integrate;
 pub use neighbours::neighbours;

@@ -233,7 +233,7 @@ impl GpuStepParams {
     }
 }
 
-/// Mirrors `Reduction` in reduce.wgsl: wall totals and the largest displacement.
+/// Mirrors `Reduction` in types.wgsl: wall totals and the largest displacement.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuReduction {
@@ -242,6 +242,73 @@ pub struct GpuReduction {
     pub die_radial: f32,
     pub max_displacement: f32,
     pub _pad: [f32; 2],
+}
+
+/// Mirrors `Grid` in types.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuGrid {
+    pub origin: [f32; 3],
+    pub cell: f32,
+    pub dims: [u32; 3],
+    pub n_cells: u32,
+}
+
+/// Mirrors `ListParams` in types.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuListParams {
+    pub skin: f32,
+    pub capacity: u32,
+    pub _pad: [u32; 2],
+}
+
+/// Mirrors `ScanParams` in scan.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuScanParams {
+    pub len: u32,
+    pub _pad: [u32; 3],
+}
+
+/// Mirrors `ControlParams` in types.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuControlParams {
+    pub dt: f32,
+    pub area: f32,
+    pub target_pa: f32,
+    pub stroke_end: f32,
+    pub mean_speed: f32,
+    pub stroke_time: f32,
+    pub floor_fraction: f32,
+    pub half_skin: f32,
+    pub profile: u32,
+    pub punch: u32,
+    pub groups_n: u32,
+    pub groups_cells: u32,
+    pub blocks_cells: u32,
+    pub blocks_n: u32,
+    pub groups_commit: u32,
+    pub _pad: u32,
+}
+
+/// Mirrors `Control` in types.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuControl {
+    pub step: u32,
+    pub phase: u32,
+    pub phase_start: u32,
+    pub turn_steps: u32,
+    pub event: u32,
+    pub halted: u32,
+    pub rebuild: u32,
+    pub builds: u32,
+    pub needed: u32,
+    pub _pad: u32,
+    pub peak_pressure: f32,
+    pub pressure: f32,
 }
 
 /// Size and field offsets of a Rust mirror, named as in WGSL.
@@ -309,6 +376,42 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
         ),
         (
             "reduce_partials",
+            layout!(GpuReduction, "Reduction", [wall => "wall", die_radial => "die_radial",
+                max_displacement => "max_displacement"]),
+        ),
+        (
+            "bin_count",
+            layout!(GpuGrid, "Grid", [origin => "origin", cell => "cell", dims => "dims",
+                n_cells => "n_cells"]),
+        ),
+        (
+            "neighbours_fill",
+            layout!(GpuListParams, "ListParams", [skin => "skin", capacity => "capacity"]),
+        ),
+        (
+            "scan_blocks",
+            layout!(GpuScanParams, "ScanParams", [len => "len"]),
+        ),
+        (
+            "control",
+            layout!(GpuControlParams, "ControlParams", [dt => "dt", area => "area",
+                target_pa => "target_pa", stroke_end => "stroke_end",
+                mean_speed => "mean_speed", stroke_time => "stroke_time",
+                floor_fraction => "floor_fraction", half_skin => "half_skin",
+                profile => "profile", punch => "punch", groups_n => "groups_n",
+                groups_cells => "groups_cells", blocks_cells => "blocks_cells",
+                blocks_n => "blocks_n", groups_commit => "groups_commit"]),
+        ),
+        (
+            "control",
+            layout!(GpuControl, "Control", [step => "step", phase => "phase",
+                phase_start => "phase_start", turn_steps => "turn_steps", event => "event",
+                halted => "halted", rebuild => "rebuild", builds => "builds",
+                needed => "needed", peak_pressure => "peak_pressure",
+                pressure => "pressure"]),
+        ),
+        (
+            "control",
             layout!(GpuReduction, "Reduction", [wall => "wall", die_radial => "die_radial",
                 max_displacement => "max_displacement"]),
         ),

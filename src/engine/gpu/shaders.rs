@@ -8,12 +8,23 @@ pub const DS: &str = include_str!("../../../shaders/ds.wgsl");
 pub const LUDING: &str = include_str!("../../../shaders/luding.wgsl");
 /// One pair or wall contact (geometry, law, friction, torques).
 pub const CONTACT: &str = include_str!("../../../shaders/contact.wgsl");
+/// Cell arithmetic shared by the bin and neighbours stages.
+pub const CELLS: &str = include_str!("../../../shaders/cells.wgsl");
+/// Exclusive prefix scan (entry points `scan_blocks`, `scan_sums`, `scan_add`).
+pub const SCAN: &str = include_str!("../../../shaders/scan.wgsl");
+/// Stage 1: bin (entry points `bin_clear`, `bin_count`, `bin_scatter`).
+pub const BIN: &str = include_str!("../../../shaders/bin.wgsl");
+/// Stage 2: neighbours (entry points `neighbours_count`, `neighbours_check`,
+/// `neighbours_fill`, `neighbours_commit`).
+pub const NEIGHBOURS: &str = include_str!("../../../shaders/neighbours.wgsl");
 /// Stage 3: forces.
 pub const FORCES: &str = include_str!("../../../shaders/forces.wgsl");
 /// Stage 4: integrate.
 pub const INTEGRATE: &str = include_str!("../../../shaders/integrate.wgsl");
 /// Stage 5: reduce (two entry points, `reduce_partials` and `reduce_final`).
 pub const REDUCE: &str = include_str!("../../../shaders/reduce.wgsl");
+/// Control stage: punch force control, rebuild criterion, indirect arguments.
+pub const CONTROL: &str = include_str!("../../../shaders/control.wgsl");
 /// Diagnostic kernel: the normal law over a table of cases.
 pub const LAW_TABLE: &str = include_str!("../../../shaders/law_table.wgsl");
 /// Diagnostic kernel: double-single accumulation.
@@ -29,6 +40,46 @@ pub struct ModuleSource {
 /// Every module the engine builds.
 pub const MODULES: &[ModuleSource] = &[
     ModuleSource {
+        name: "bin_clear",
+        parts: &[TYPES, CELLS, BIN],
+    },
+    ModuleSource {
+        name: "bin_count",
+        parts: &[TYPES, CELLS, BIN],
+    },
+    ModuleSource {
+        name: "bin_scatter",
+        parts: &[TYPES, CELLS, BIN],
+    },
+    ModuleSource {
+        name: "scan_blocks",
+        parts: &[SCAN],
+    },
+    ModuleSource {
+        name: "scan_sums",
+        parts: &[SCAN],
+    },
+    ModuleSource {
+        name: "scan_add",
+        parts: &[SCAN],
+    },
+    ModuleSource {
+        name: "neighbours_count",
+        parts: &[TYPES, CELLS, NEIGHBOURS],
+    },
+    ModuleSource {
+        name: "neighbours_check",
+        parts: &[TYPES, CELLS, NEIGHBOURS],
+    },
+    ModuleSource {
+        name: "neighbours_fill",
+        parts: &[TYPES, CELLS, NEIGHBOURS],
+    },
+    ModuleSource {
+        name: "neighbours_commit",
+        parts: &[TYPES, CELLS, NEIGHBOURS],
+    },
+    ModuleSource {
         name: "forces",
         parts: &[TYPES, DS, LUDING, CONTACT, FORCES],
     },
@@ -43,6 +94,10 @@ pub const MODULES: &[ModuleSource] = &[
     ModuleSource {
         name: "reduce_final",
         parts: &[TYPES, REDUCE],
+    },
+    ModuleSource {
+        name: "control",
+        parts: &[TYPES, CONTROL],
     },
     ModuleSource {
         name: "law_table",

@@ -1,0 +1,221 @@
+//! The engine a protocol drives: the CPU reference or the GPU, behind one interface.
+//! Both run the same stages per step, the control stage included (the punch's force
+//! control and its events), so a protocol is written once: advance until the next output
+//! or event, look at the state, change walls or the control phase, go on.
+
+use serde::Serialize;
+
+use crate::engine::control::{ControlState, PunchControl};
+use crate::engine::cpu;
+use crate::engine::gpu::{Gpu, GpuSimulation};
+use crate::engine::state::Walls;
+use crate::engine::Simulation;
+use crate::error::{Error, Result};
+
+/// Which engine to run (`--backend`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// The best GPU adapter if there is one, else the CPU.
+    #[default]
+    Auto,
+    /// The GPU; an error when no adapter is found.
+    Gpu,
+    /// The CPU reference engine.
+    Cpu,
+}
+
+/// A device opened for a run, or the decision to use the CPU.
+pub enum Device {
+    Cpu,
+    Gpu(Box<Gpu>),
+}
+
+impl Device {
+    /// Resolves a backend choice: `auto` opens the best GPU adapter if any, `gpu` fails
+    /// without one.
+    pub fn open(backend: Backend) -> Result<Device> {
+        match backend {
+            Backend::Cpu => Ok(Device::Cpu),
+            Backend::Auto | Backend::Gpu => Device::choose(backend, Gpu::new()?),
+        }
+    }
+
+    /// The device for `backend` given the adapter found (if any).
+    pub fn choose(backend: Backend, gpu: Option<Gpu>) -> Result<Device> {
+        match (backend, gpu) {
+            (Backend::Cpu, _) | (Backend::Auto, None) => Ok(Device::Cpu),
+            (_, Some(g)) => Ok(Device::Gpu(Box::new(g))),
+            (Backend::Gpu, None) => Err(Error::invalid(
+                "--backend",
+                "gpu",
+                "a GPU adapter, and none was found (`tabletdem devices` lists what wgpu \
+                 sees; --backend cpu runs the CPU engine, auto picks whichever is there)",
+            )),
+        }
+    }
+
+    /// One line naming the engine, e.g. for the log.
+    pub fn describe(&self) -> String {
+        match self {
+            Device::Cpu => format!("CPU ({} threads)", rayon::current_num_threads()),
+            Device::Gpu(g) => format!(
+                "GPU: {} ({}, {})",
+                g.adapter.name, g.adapter.backend, g.adapter.device_type
+            ),
+        }
+    }
+
+    /// `"cpu"` or `"gpu"`, for summaries.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Device::Cpu => "cpu",
+            Device::Gpu(_) => "gpu",
+        }
+    }
+}
+
+/// A simulation on either engine with the control stage's state.
+pub struct Engine<'d> {
+    /// The state; on the GPU a copy refreshed by [`Engine::sync`].
+    sim: Simulation,
+    gpu: Option<(&'d Gpu, GpuSimulation)>,
+    /// Whether `sim` holds the GPU's current state.
+    synced: bool,
+    punch: Option<PunchControl>,
+    control: ControlState,
+}
+
+impl<'d> Engine<'d> {
+    /// Starts `sim` on `device`; `punch` puts the upper punch under the control stage,
+    /// starting in `control`'s phase.
+    pub fn new(
+        device: &'d Device,
+        mut sim: Simulation,
+        punch: Option<PunchControl>,
+        mut control: ControlState,
+    ) -> Result<Engine<'d>> {
+        control.step = sim.steps;
+        if let Some(p) = &punch {
+            sim.walls[crate::engine::state::UPPER_PUNCH].velocity_m_per_s =
+                control.punch_velocity(p, sim.params.dt_s);
+        }
+        let gpu = match device {
+            Device::Cpu => None,
+            Device::Gpu(g) => Some((
+                &**g,
+                GpuSimulation::upload(g, &sim, punch.as_ref(), &control)?,
+            )),
+        };
+        Ok(Engine {
+            sim,
+            gpu,
+            synced: true,
+            punch,
+            control,
+        })
+    }
+
+    /// Runs up to `steps` steps, stopping early after a step that raised an event (see
+    /// [`Engine::control`]). Returns the steps done.
+    pub fn advance(&mut self, steps: u64) -> Result<u64> {
+        if self.control.event.is_some() {
+            return Ok(0);
+        }
+        match &mut self.gpu {
+            Some((gpu, g)) => {
+                let done = g.advance(gpu, steps)?;
+                self.control = g.control_state();
+                self.synced = done == 0 && self.synced;
+                Ok(done)
+            }
+            None => {
+                let dt = self.sim.params.dt_s;
+                for k in 0..steps {
+                    self.sim.step();
+                    if let Some(p) = &self.punch {
+                        cpu::control(
+                            &mut self.control,
+                            p,
+                            &self.sim.wall_totals,
+                            &mut self.sim.walls,
+                            dt,
+                        );
+                        if self.control.event.is_some() {
+                            return Ok(k + 1);
+                        }
+                    } else {
+                        self.control.step += 1;
+                    }
+                }
+                Ok(steps)
+            }
+        }
+    }
+
+    /// The control stage's state after the last step.
+    pub fn control(&self) -> &ControlState {
+        &self.control
+    }
+
+    /// Replaces the control state (e.g. clears an event, or frees the punch).
+    pub fn set_control(&mut self, state: ControlState) {
+        self.control = ControlState {
+            step: self.control.step,
+            ..state
+        };
+        if let Some((gpu, g)) = &mut self.gpu {
+            g.set_control(gpu, &self.control);
+        }
+    }
+
+    /// The current state (read back from the GPU if it has moved on).
+    pub fn sync(&mut self) -> Result<&Simulation> {
+        if !self.synced {
+            if let Some((gpu, g)) = &mut self.gpu {
+                g.download(gpu, &mut self.sim)?;
+            }
+            self.synced = true;
+        }
+        Ok(&self.sim)
+    }
+
+    /// Changes the walls (from the synced state).
+    pub fn set_walls(&mut self, change: impl FnOnce(&mut Walls)) -> Result<()> {
+        self.sync()?;
+        change(&mut self.sim.walls);
+        if let Some((gpu, g)) = &self.gpu {
+            g.set_walls(gpu, &self.sim.walls);
+        }
+        Ok(())
+    }
+
+    /// The final state.
+    pub fn into_simulation(mut self) -> Result<Simulation> {
+        self.sync()?;
+        Ok(self.sim)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gpu_without_an_adapter_is_a_clear_error_and_auto_falls_back() {
+        let e = Device::choose(Backend::Gpu, None).err().expect("an error");
+        let text = e.to_string();
+        assert!(
+            text.contains("--backend = gpu") && text.contains("none was found"),
+            "{text}"
+        );
+        assert!(matches!(
+            Device::choose(Backend::Auto, None),
+            Ok(Device::Cpu)
+        ));
+        assert!(matches!(
+            Device::choose(Backend::Cpu, None),
+            Ok(Device::Cpu)
+        ));
+    }
+}

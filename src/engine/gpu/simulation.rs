@@ -1,0 +1,1120 @@
+//! The GPU engine: every stage of SPEC §11 on the device, with the state in device buffers.
+//! A step is a fixed sequence of dispatches; the control stage (shaders/control.wgsl) writes
+//! the indirect arguments of the next step, so rebuild steps run the bin and neighbours
+//! passes and other steps skip them, and an event of the compaction protocol (or a full
+//! neighbour list) halts the device until the host resumes it. The host reads back only
+//! the 48-byte control state after each submission and the full state at output times.
+
+use glam::{DVec3, Vec4};
+
+use super::device::Gpu;
+use super::kernels::{read_buffer, storage, uniform, Kernel};
+use super::layout::{
+    GpuControl, GpuControlParams, GpuEntry, GpuGrid, GpuListParams, GpuPairParams, GpuReduction,
+    GpuScanParams, GpuStepParams, GpuWall,
+};
+use crate::config::SpeedProfile;
+use crate::engine::control::{
+    event_code, event_of_code, phase_of_code, ControlState, PunchControl, SPEED_FLOOR_FRACTION,
+};
+use crate::engine::cpu::{bin::grid_shape, WallTotals};
+use crate::engine::state::{NeighbourEntry, NeighbourList, NUM_WALLS};
+use crate::engine::Simulation;
+use crate::error::{Error, Result};
+
+/// Steps encoded per submission (each ends with a read-back of the control state).
+pub const STEPS_PER_SUBMISSION: u64 = 500;
+/// Workgroup size of the per-particle kernels.
+const WG: u32 = 64;
+/// Workgroup size (and block length) of the scan.
+const SCAN_BLOCK: u32 = 256;
+/// Most workgroups a grid-stride kernel is dispatched with.
+const MAX_STRIDE_GROUPS: u32 = 4096;
+/// List capacity at upload: this many entries per particle at least.
+const MIN_ENTRIES_PER_PARTICLE: usize = 12;
+/// Headroom when the list buffers grow.
+const GROWTH: f64 = 1.25;
+/// Most cells per particle of the device grid.
+const MAX_CELLS_PER_PARTICLE: f64 = 4.0;
+/// The device grid's cells are this much larger than the interaction range, so that f32
+/// rounding of cell coordinates cannot separate two interacting particles by two cells.
+const CELL_GUARD: f64 = 1.001;
+/// Event code of a neighbour list larger than its buffers (types.wgsl, `Control.event`).
+const EVENT_OVERFLOW: u32 = 4;
+
+/// Indirect-argument slots (ARG_* in types.wgsl).
+mod arg {
+    pub const STEP: u64 = 0;
+    pub const ONE: u64 = 1;
+    pub const CELLS: u64 = 2;
+    pub const REBUILD_N: u64 = 3;
+    pub const SCAN_CELLS: u64 = 4;
+    pub const SCAN_ONE: u64 = 5;
+    pub const SCAN_N: u64 = 6;
+    pub const COMMIT: u64 = 7;
+    pub const SLOTS: usize = 8;
+}
+
+/// Splits f64 coordinates into double-single (hi, lo) f32 parts.
+pub fn split_ds(v: DVec3) -> (glam::Vec3, glam::Vec3) {
+    let hi = v.as_vec3();
+    (hi, (v - hi.as_dvec3()).as_vec3())
+}
+
+/// Rounds the state of `sim` to exactly what the GPU holds (positions double-single, all
+/// else f32), so that a CPU step from the result and a GPU step see identical inputs and
+/// differ only by arithmetic precision.
+pub fn round_to_gpu_state(sim: &mut Simulation) {
+    let r32 = |x: f64| x as f32 as f64;
+    let v32 = |v: DVec3| v.as_vec3().as_dvec3();
+    let p = &mut sim.particles;
+    for i in 0..p.len() {
+        let (hi, lo) = split_ds(p.pos[i]);
+        p.pos[i] = hi.as_dvec3() + lo.as_dvec3();
+        p.vel[i] = v32(p.vel[i]);
+        p.omega[i] = v32(p.omega[i]);
+        p.radius[i] = r32(p.radius[i]);
+        p.mass[i] = r32(p.mass[i]);
+        p.inertia[i] = r32(p.inertia[i]);
+    }
+    for e in &mut sim.neighbours.entries {
+        e.history = GpuEntry::from(&*e).history();
+    }
+    for w in &mut sim.wall_history {
+        for h in w.iter_mut() {
+            *h = GpuEntry::new(0, h).history();
+        }
+    }
+}
+
+fn dvec(v: &[f32; 4]) -> DVec3 {
+    DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+}
+
+fn ds_vec(hi: &[f32; 4], lo: &[f32; 4]) -> DVec3 {
+    dvec(hi) + dvec(lo)
+}
+
+/// What the forces stage produced, read back.
+pub struct GpuForceResult {
+    pub force: Vec<DVec3>,
+    pub torque: Vec<DVec3>,
+    pub entries: Vec<GpuEntry>,
+    pub wall_hist: Vec<GpuEntry>,
+    /// Reaction of each particle on each wall, `[particle * 3 + wall]`.
+    pub wall_force: Vec<DVec3>,
+}
+
+/// Compiled kernels, one per entry point.
+struct Kernels {
+    bin_clear: Kernel,
+    bin_count: Kernel,
+    bin_scatter: Kernel,
+    scan_blocks: Kernel,
+    scan_sums: Kernel,
+    scan_add: Kernel,
+    neighbours_count: Kernel,
+    neighbours_check: Kernel,
+    neighbours_fill: Kernel,
+    neighbours_commit: Kernel,
+    forces: Kernel,
+    integrate: Kernel,
+    reduce_partials: Kernel,
+    reduce_final: Kernel,
+    control: Kernel,
+}
+
+impl Kernels {
+    fn new(gpu: &Gpu) -> Result<Kernels> {
+        Ok(Kernels {
+            bin_clear: Kernel::new(gpu, "bin_clear")?,
+            bin_count: Kernel::new(gpu, "bin_count")?,
+            bin_scatter: Kernel::new(gpu, "bin_scatter")?,
+            scan_blocks: Kernel::new(gpu, "scan_blocks")?,
+            scan_sums: Kernel::new(gpu, "scan_sums")?,
+            scan_add: Kernel::new(gpu, "scan_add")?,
+            neighbours_count: Kernel::new(gpu, "neighbours_count")?,
+            neighbours_check: Kernel::new(gpu, "neighbours_check")?,
+            neighbours_fill: Kernel::new(gpu, "neighbours_fill")?,
+            neighbours_commit: Kernel::new(gpu, "neighbours_commit")?,
+            forces: Kernel::new(gpu, "forces")?,
+            integrate: Kernel::new(gpu, "integrate")?,
+            reduce_partials: Kernel::new(gpu, "reduce_partials")?,
+            reduce_final: Kernel::new(gpu, "reduce_final")?,
+            control: Kernel::new(gpu, "control")?,
+        })
+    }
+}
+
+/// Device buffers. Those whose size depends on the list capacity or the cell count are
+/// replaced when these grow (and the bind groups rebuilt).
+struct Buffers {
+    params: wgpu::Buffer,
+    grid: wgpu::Buffer,
+    list: wgpu::Buffer,
+    control_params: wgpu::Buffer,
+    scan_cells: wgpu::Buffer,
+    scan_n: wgpu::Buffer,
+    pos_hi: wgpu::Buffer,
+    pos_lo: wgpu::Buffer,
+    vel: wgpu::Buffer,
+    omega: wgpu::Buffer,
+    info: wgpu::Buffer,
+    ref_hi: wgpu::Buffer,
+    ref_lo: wgpu::Buffer,
+    offsets: wgpu::Buffer,
+    entries: wgpu::Buffer,
+    new_offsets: wgpu::Buffer,
+    new_entries: wgpu::Buffer,
+    cell_start: wgpu::Buffer,
+    cursor: wgpu::Buffer,
+    cell_of: wgpu::Buffer,
+    sorted: wgpu::Buffer,
+    cell_sums: wgpu::Buffer,
+    n_sums: wgpu::Buffer,
+    wall_hist: wgpu::Buffer,
+    pairs: wgpu::Buffer,
+    wall_pairs: wgpu::Buffer,
+    walls: wgpu::Buffer,
+    force: wgpu::Buffer,
+    torque: wgpu::Buffer,
+    wall_force: wgpu::Buffer,
+    partials: wgpu::Buffer,
+    reduction: wgpu::Buffer,
+    ctrl: wgpu::Buffer,
+    args: wgpu::Buffer,
+}
+
+/// Bind groups of every dispatch (an automatic pipeline layout fits only its own pipeline).
+struct Binds {
+    bin_clear: wgpu::BindGroup,
+    bin_count: wgpu::BindGroup,
+    bin_scatter: wgpu::BindGroup,
+    /// scan_blocks, scan_sums, scan_add over the cell counts.
+    scan_cells: [wgpu::BindGroup; 3],
+    /// The same over the list lengths.
+    scan_n: [wgpu::BindGroup; 3],
+    neighbours_count: wgpu::BindGroup,
+    neighbours_check: wgpu::BindGroup,
+    neighbours_fill: wgpu::BindGroup,
+    neighbours_commit: wgpu::BindGroup,
+    forces: wgpu::BindGroup,
+    integrate: wgpu::BindGroup,
+    reduce_partials: wgpu::BindGroup,
+    reduce_final: wgpu::BindGroup,
+    control: wgpu::BindGroup,
+}
+
+/// A simulation whose state lives on the GPU.
+pub struct GpuSimulation {
+    kernels: Kernels,
+    b: Buffers,
+    binds: Binds,
+    n: u32,
+    /// Entries the list buffers hold.
+    capacity: u32,
+    /// Cells the cell buffers hold.
+    cell_capacity: u32,
+    grid: GpuGrid,
+    interaction_range_m: f64,
+    list: GpuListParams,
+    control_params: GpuControlParams,
+    /// Host copy of the device control state as last read or written.
+    control: GpuControl,
+    /// Steps and builds of the uploaded simulation (the device counts from zero).
+    base_steps: u64,
+    base_builds: u64,
+    dt_s: f64,
+}
+
+fn indirect_storage(gpu: &Gpu, label: &str, data: &[u32]) -> wgpu::Buffer {
+    use wgpu::util::DeviceExt;
+    gpu.device
+        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::cast_slice(data),
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::INDIRECT
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+        })
+}
+
+/// An uninitialised (zeroed) storage buffer of `len` elements of `size` bytes.
+fn zeroed(gpu: &Gpu, label: &str, len: usize, size: usize) -> wgpu::Buffer {
+    gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: (len.max(1) * size) as u64,
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+fn groups(count: u64, per_group: u32) -> u32 {
+    count.div_ceil(per_group as u64).max(1) as u32
+}
+
+impl GpuSimulation {
+    /// Uploads the state of `sim` (positions as double-single, f32 elsewhere), its current
+    /// neighbour list as the list the first GPU rebuild carries histories over from, and
+    /// the control stage's state; `punch` puts the upper punch under force control.
+    pub fn upload(
+        gpu: &Gpu,
+        sim: &Simulation,
+        punch: Option<&PunchControl>,
+        control: &ControlState,
+    ) -> Result<GpuSimulation> {
+        let p = &sim.particles;
+        let n = p.len();
+        if n == 0 {
+            return Err(Error::Run(
+                "the GPU engine needs at least one particle".into(),
+            ));
+        }
+        if p.id.iter().enumerate().any(|(i, &id)| id as usize != i) {
+            return Err(Error::Run(
+                "the GPU engine needs particle ids equal to their indices".into(),
+            ));
+        }
+        let limit = gpu.limits.max_storage_buffer_binding_size;
+        let entry_size = std::mem::size_of::<GpuEntry>() as u64;
+        let max_entries = (limit / entry_size).min(u32::MAX as u64) as usize;
+        let wanted = ((sim.neighbours.entries.len() as f64 * GROWTH) as usize)
+            .max(MIN_ENTRIES_PER_PARTICLE * n)
+            .max(n + 1);
+        let capacity = wanted.min(max_entries);
+        if capacity < sim.neighbours.entries.len() || capacity < n + 1 {
+            return Err(Error::Run(format!(
+                "a neighbour list of {} entries exceeds the adapter's largest storage binding \
+                 ({limit} bytes, {max_entries} entries)",
+                sim.neighbours.entries.len().max(n + 1)
+            )));
+        }
+
+        let mut hi = Vec::with_capacity(n);
+        let mut lo = Vec::with_capacity(n);
+        let mut ref_hi = Vec::with_capacity(n);
+        let mut ref_lo = Vec::with_capacity(n);
+        let has_ref = sim.neighbours.ref_pos.len() == n && sim.neighbours.ref_radius.len() == n;
+        for i in 0..n {
+            let (h, l) = split_ds(p.pos[i]);
+            hi.push(h.extend(p.radius[i] as f32));
+            lo.push(l.extend(0.0));
+            let (rp, rr) = if has_ref {
+                (sim.neighbours.ref_pos[i], sim.neighbours.ref_radius[i])
+            } else {
+                (p.pos[i], p.radius[i])
+            };
+            let (h, l) = split_ds(rp);
+            ref_hi.push(h.extend(rr as f32));
+            ref_lo.push(l.extend(0.0));
+        }
+        let vel: Vec<Vec4> = (0..n)
+            .map(|i| p.vel[i].as_vec3().extend(p.mass[i] as f32))
+            .collect();
+        let omega: Vec<Vec4> = (0..n)
+            .map(|i| p.omega[i].as_vec3().extend(p.inertia[i] as f32))
+            .collect();
+        let info: Vec<[u32; 2]> = (0..n).map(|i| [p.id[i], p.material[i]]).collect();
+        let has_list = sim.neighbours.offsets.len() == n + 1;
+        let offsets = if has_list {
+            sim.neighbours.offsets.clone()
+        } else {
+            vec![0; n + 1]
+        };
+        let mut entries: Vec<GpuEntry> = if has_list {
+            sim.neighbours.entries.iter().map(GpuEntry::from).collect()
+        } else {
+            Vec::new()
+        };
+        entries.resize(capacity, GpuEntry::default());
+        let wall_hist: Vec<GpuEntry> = sim
+            .wall_history
+            .iter()
+            .flat_map(|w| (0..NUM_WALLS).map(move |k| GpuEntry::new(k as u32, &w[k])))
+            .collect();
+        let pairs: Vec<GpuPairParams> = sim
+            .pairs
+            .pair_list()
+            .iter()
+            .map(GpuPairParams::from)
+            .collect();
+        let wall_pairs: Vec<GpuPairParams> = sim
+            .pairs
+            .wall_list()
+            .iter()
+            .map(GpuPairParams::from)
+            .collect();
+        let walls: Vec<GpuWall> = sim.walls.iter().map(GpuWall::from).collect();
+        let params = GpuStepParams::new(&sim.params, n as u32, sim.pairs.materials() as u32);
+        let range = 2.0 * p.radius.iter().copied().fold(0.0, f64::max) + sim.params.skin_m;
+        let grid = device_grid(&p.pos, range, n);
+        let cells = grid.n_cells as usize;
+        let list = GpuListParams {
+            skin: sim.params.skin_m as f32,
+            capacity: capacity as u32,
+            _pad: [0; 2],
+        };
+        let control_params =
+            control_params(punch, &sim.params, n as u32, capacity as u32, grid.n_cells);
+        let control_state = GpuControl {
+            step: 0,
+            phase: control.phase as u32,
+            phase_start: (control.phase_start as i64 - sim.steps as i64) as u32,
+            turn_steps: control.turn_steps as u32,
+            event: event_code(control.event),
+            halted: 0,
+            rebuild: sim.needs_rebuild() as u32,
+            builds: 0,
+            needed: 0,
+            _pad: 0,
+            peak_pressure: control.peak_pressure_pa as f32,
+            pressure: control.pressure_pa as f32,
+        };
+        let vec4 = std::mem::size_of::<Vec4>();
+        let b = Buffers {
+            params: uniform(gpu, "params", &params),
+            grid: uniform(gpu, "grid", &grid),
+            list: uniform(gpu, "list", &list),
+            control_params: uniform(gpu, "control params", &control_params),
+            scan_cells: uniform(
+                gpu,
+                "scan cells",
+                &GpuScanParams {
+                    len: grid.n_cells,
+                    _pad: [0; 3],
+                },
+            ),
+            scan_n: uniform(
+                gpu,
+                "scan n",
+                &GpuScanParams {
+                    len: n as u32,
+                    _pad: [0; 3],
+                },
+            ),
+            pos_hi: storage(gpu, "pos_hi", &hi),
+            pos_lo: storage(gpu, "pos_lo", &lo),
+            vel: storage(gpu, "vel", &vel),
+            omega: storage(gpu, "omega", &omega),
+            info: storage(gpu, "info", &info),
+            ref_hi: storage(gpu, "ref_hi", &ref_hi),
+            ref_lo: storage(gpu, "ref_lo", &ref_lo),
+            offsets: storage(gpu, "offsets", &offsets),
+            entries: storage(gpu, "entries", &entries),
+            new_offsets: zeroed(gpu, "new offsets", n + 1, 4),
+            new_entries: zeroed(gpu, "new entries", capacity, entry_size as usize),
+            cell_start: zeroed(gpu, "cell start", cells + 1, 4),
+            cursor: zeroed(gpu, "cursor", cells + 1, 4),
+            cell_of: zeroed(gpu, "cell of", n, 4),
+            sorted: zeroed(gpu, "sorted", n, 4),
+            cell_sums: zeroed(
+                gpu,
+                "cell block sums",
+                groups(cells as u64, SCAN_BLOCK) as usize,
+                4,
+            ),
+            n_sums: zeroed(
+                gpu,
+                "list block sums",
+                groups(n as u64, SCAN_BLOCK) as usize,
+                4,
+            ),
+            wall_hist: storage(gpu, "wall_hist", &wall_hist),
+            pairs: storage(gpu, "pairs", &pairs),
+            wall_pairs: storage(gpu, "wall_pairs", &wall_pairs),
+            walls: storage(gpu, "walls", &walls),
+            force: zeroed(gpu, "force", n, vec4),
+            torque: zeroed(gpu, "torque", n, vec4),
+            wall_force: zeroed(gpu, "wall_force", NUM_WALLS * n, vec4),
+            partials: zeroed(
+                gpu,
+                "partials",
+                groups(n as u64, WG) as usize,
+                std::mem::size_of::<GpuReduction>(),
+            ),
+            reduction: storage(gpu, "reduction", &[GpuReduction::default()]),
+            ctrl: storage(gpu, "control", &[control_state]),
+            args: indirect_storage(gpu, "indirect args", &[0u32; 3 * arg::SLOTS]),
+        };
+        let kernels = Kernels::new(gpu)?;
+        let binds = make_binds(gpu, &kernels, &b);
+        let sim_gpu = GpuSimulation {
+            kernels,
+            b,
+            binds,
+            n: n as u32,
+            capacity: capacity as u32,
+            cell_capacity: grid.n_cells,
+            grid,
+            interaction_range_m: range,
+            list,
+            control_params,
+            control: control_state,
+            base_steps: sim.steps,
+            base_builds: sim.neighbours.builds,
+            dt_s: sim.params.dt_s,
+        };
+        sim_gpu.write_args(gpu);
+        Ok(sim_gpu)
+    }
+
+    /// Particles on the device.
+    pub fn len(&self) -> usize {
+        self.n as usize
+    }
+
+    /// Whether there are none (never: upload refuses an empty state).
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Entries the neighbour-list buffers hold now.
+    pub fn list_capacity(&self) -> u32 {
+        self.capacity
+    }
+
+    /// Writes the indirect arguments of the next step from the host copy of the control
+    /// state (used after upload and when resuming).
+    fn write_args(&self, gpu: &Gpu) {
+        let cp = &self.control_params;
+        let rebuild = self.control.rebuild;
+        let mut a = [0u32; 3 * arg::SLOTS];
+        let mut set = |slot: u64, g: u32| {
+            a[3 * slot as usize] = g;
+            a[3 * slot as usize + 1] = 1;
+            a[3 * slot as usize + 2] = 1;
+        };
+        if self.control.halted == 0 {
+            set(arg::STEP, cp.groups_n);
+            set(arg::ONE, 1);
+            set(arg::CELLS, rebuild * cp.groups_cells);
+            set(arg::REBUILD_N, rebuild * cp.groups_n);
+            set(arg::SCAN_CELLS, rebuild * cp.blocks_cells);
+            set(arg::SCAN_ONE, rebuild);
+            set(arg::SCAN_N, rebuild * cp.blocks_n);
+            set(arg::COMMIT, rebuild * cp.groups_commit);
+        }
+        gpu.queue
+            .write_buffer(&self.b.args, 0, bytemuck::cast_slice(&a));
+    }
+
+    fn write_control(&self, gpu: &Gpu) {
+        gpu.queue
+            .write_buffer(&self.b.ctrl, 0, bytemuck::bytes_of(&self.control));
+    }
+
+    /// Records the rebuild dispatches (bin, scan, neighbours); they dispatch nothing
+    /// unless the indirect arguments flag a rebuild.
+    fn record_rebuild(&self, pass: &mut wgpu::ComputePass) {
+        let k = &self.kernels;
+        let bd = &self.binds;
+        let args = &self.b.args;
+        let at = |slot: u64| 12 * slot;
+        k.bin_clear
+            .record_indirect(pass, &bd.bin_clear, args, at(arg::CELLS));
+        k.bin_count
+            .record_indirect(pass, &bd.bin_count, args, at(arg::REBUILD_N));
+        self.record_scan(pass, &bd.scan_cells, arg::SCAN_CELLS);
+        k.bin_scatter
+            .record_indirect(pass, &bd.bin_scatter, args, at(arg::REBUILD_N));
+        k.neighbours_count
+            .record_indirect(pass, &bd.neighbours_count, args, at(arg::REBUILD_N));
+        self.record_scan(pass, &bd.scan_n, arg::SCAN_N);
+        k.neighbours_check.record(pass, &bd.neighbours_check, 1);
+        k.neighbours_fill
+            .record_indirect(pass, &bd.neighbours_fill, args, at(arg::REBUILD_N));
+        k.neighbours_commit
+            .record_indirect(pass, &bd.neighbours_commit, args, at(arg::COMMIT));
+    }
+
+    /// Records one step: the rebuild dispatches (skipped unless flagged), forces,
+    /// integrate, reduce and control. wgpu orders the dispatches of a pass with barriers.
+    fn record_step(&self, pass: &mut wgpu::ComputePass) {
+        let k = &self.kernels;
+        let bd = &self.binds;
+        let args = &self.b.args;
+        self.record_rebuild(pass);
+        k.forces
+            .record_indirect(pass, &bd.forces, args, 12 * arg::STEP);
+        k.integrate
+            .record_indirect(pass, &bd.integrate, args, 12 * arg::STEP);
+        k.reduce_partials
+            .record_indirect(pass, &bd.reduce_partials, args, 12 * arg::STEP);
+        k.reduce_final
+            .record_indirect(pass, &bd.reduce_final, args, 12 * arg::ONE);
+        k.control.record(pass, &bd.control, 1);
+    }
+
+    fn record_scan(&self, pass: &mut wgpu::ComputePass, binds: &[wgpu::BindGroup; 3], blocks: u64) {
+        let k = &self.kernels;
+        let args = &self.b.args;
+        k.scan_blocks
+            .record_indirect(pass, &binds[0], args, 12 * blocks);
+        k.scan_sums
+            .record_indirect(pass, &binds[1], args, 12 * arg::SCAN_ONE);
+        k.scan_add
+            .record_indirect(pass, &binds[2], args, 12 * blocks);
+    }
+
+    /// Reads the device control state into the host copy.
+    fn read_control(&mut self, gpu: &Gpu) -> Result<GpuControl> {
+        self.control = read_buffer::<GpuControl>(gpu, &self.b.ctrl)?[0];
+        Ok(self.control)
+    }
+
+    /// Runs up to `steps` steps; stops early at an event of the control stage. A full
+    /// neighbour list is not an event: the buffers grow and the step is repeated. Returns
+    /// the steps done.
+    pub fn advance(&mut self, gpu: &Gpu, steps: u64) -> Result<u64> {
+        if self.control.halted != 0 {
+            return Ok(0);
+        }
+        let start = self.control.step as u64;
+        let mut left = steps;
+        while left > 0 {
+            let k = left.min(STEPS_PER_SUBMISSION);
+            let before = self.control.step as u64;
+            let mut encoder = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("steps"),
+                });
+            {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("steps"),
+                    timestamp_writes: None,
+                });
+                for _ in 0..k {
+                    self.record_step(&mut pass);
+                }
+            }
+            gpu.queue.submit([encoder.finish()]);
+            let c = self.read_control(gpu)?;
+            left -= c.step as u64 - before;
+            if c.halted != 0 {
+                if c.event == EVENT_OVERFLOW {
+                    self.grow_list(gpu, c.needed)?;
+                    self.control.event = 0;
+                    self.control.halted = 0;
+                    self.write_control(gpu);
+                    self.write_args(gpu);
+                    continue;
+                }
+                break;
+            }
+        }
+        Ok(self.control.step as u64 - start)
+    }
+
+    /// The control state as the host sees it after the last read-back.
+    pub fn control_state(&self) -> ControlState {
+        let c = &self.control;
+        ControlState {
+            step: self.base_steps + c.step as u64,
+            phase: phase_of_code(c.phase),
+            phase_start: (self.base_steps as i64 + c.phase_start as i32 as i64) as u64,
+            turn_steps: c.turn_steps as u64,
+            event: event_of_code(c.event),
+            peak_pressure_pa: c.peak_pressure as f64,
+            pressure_pa: c.pressure as f64,
+        }
+    }
+
+    /// Clears a halt and sets the control state (phase, event, …) from the host.
+    pub fn set_control(&mut self, gpu: &Gpu, state: &ControlState) {
+        let c = &mut self.control;
+        c.phase = state.phase as u32;
+        c.phase_start = (state.phase_start as i64 - self.base_steps as i64) as u32;
+        c.turn_steps = state.turn_steps as u32;
+        c.event = event_code(state.event);
+        c.halted = state.event.is_some() as u32;
+        c.peak_pressure = state.peak_pressure_pa as f32;
+        c.pressure = state.pressure_pa as f32;
+        self.write_control(gpu);
+        self.write_args(gpu);
+    }
+
+    /// Replaces the walls (enabled flags, positions, velocities).
+    pub fn set_walls(&self, gpu: &Gpu, walls: &crate::engine::state::Walls) {
+        let w: Vec<GpuWall> = walls.iter().map(GpuWall::from).collect();
+        gpu.queue
+            .write_buffer(&self.b.walls, 0, bytemuck::cast_slice(&w));
+    }
+
+    /// Grows the list buffers to hold `needed` entries with headroom, keeping the current
+    /// list (the next rebuild carries its histories over).
+    fn grow_list(&mut self, gpu: &Gpu, needed: u32) -> Result<()> {
+        let limit = gpu.limits.max_storage_buffer_binding_size;
+        let max_entries = (limit / std::mem::size_of::<GpuEntry>() as u64).min(u32::MAX as u64);
+        if needed as u64 > max_entries {
+            return Err(Error::Run(format!(
+                "the neighbour list needs {needed} entries, more than the adapter's largest \
+                 storage binding holds ({limit} bytes, {max_entries} entries)"
+            )));
+        }
+        let capacity = ((needed as f64 * GROWTH) as u64).min(max_entries) as u32;
+        self.resize_list(gpu, capacity)
+    }
+
+    /// Re-allocates the list buffers for `capacity` entries (at least the current list's
+    /// length and n + 1), keeping the current list. Tests use it to force a growth.
+    pub fn resize_list(&mut self, gpu: &Gpu, capacity: u32) -> Result<()> {
+        let n = self.n as usize;
+        let total = read_buffer::<u32>(gpu, &self.b.offsets)?[n];
+        if capacity < total || capacity < self.n + 1 {
+            return Err(Error::Run(format!(
+                "list capacity {capacity} is below the current list ({total} entries) or n + 1"
+            )));
+        }
+        let entry = std::mem::size_of::<GpuEntry>();
+        let entries = zeroed(gpu, "entries", capacity as usize, entry);
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("resize list"),
+            });
+        let keep = (total as u64 * entry as u64).max(4).min(entries.size());
+        encoder.copy_buffer_to_buffer(&self.b.entries, 0, &entries, 0, keep);
+        gpu.queue.submit([encoder.finish()]);
+        self.b.entries = entries;
+        self.b.new_entries = zeroed(gpu, "new entries", capacity as usize, entry);
+        self.capacity = capacity;
+        self.list.capacity = capacity;
+        self.control_params.groups_commit = commit_groups(self.n, capacity);
+        gpu.queue
+            .write_buffer(&self.b.list, 0, bytemuck::bytes_of(&self.list));
+        gpu.queue.write_buffer(
+            &self.b.control_params,
+            0,
+            bytemuck::bytes_of(&self.control_params),
+        );
+        self.binds = make_binds(gpu, &self.kernels, &self.b);
+        Ok(())
+    }
+
+    /// Re-fits the cell grid to `pos` (the current positions); takes effect at the next
+    /// rebuild. Particles outside the grid stay correct (clamped), only slower.
+    pub fn refit_grid(&mut self, gpu: &Gpu, pos: &[DVec3]) {
+        let grid = device_grid(pos, self.interaction_range_m, self.n as usize);
+        if grid.n_cells > self.cell_capacity {
+            let cells = grid.n_cells as usize;
+            self.b.cell_start = zeroed(gpu, "cell start", cells + 1, 4);
+            self.b.cursor = zeroed(gpu, "cursor", cells + 1, 4);
+            self.b.cell_sums = zeroed(
+                gpu,
+                "cell block sums",
+                groups(cells as u64, SCAN_BLOCK) as usize,
+                4,
+            );
+            self.cell_capacity = grid.n_cells;
+            self.binds = make_binds(gpu, &self.kernels, &self.b);
+        }
+        self.grid = grid;
+        gpu.queue
+            .write_buffer(&self.b.grid, 0, bytemuck::bytes_of(&grid));
+        gpu.queue.write_buffer(
+            &self.b.scan_cells,
+            0,
+            bytemuck::bytes_of(&GpuScanParams {
+                len: grid.n_cells,
+                _pad: [0; 3],
+            }),
+        );
+        self.control_params.groups_cells = stride_groups(grid.n_cells as u64 + 1);
+        self.control_params.blocks_cells = groups(grid.n_cells as u64, SCAN_BLOCK);
+        gpu.queue.write_buffer(
+            &self.b.control_params,
+            0,
+            bytemuck::bytes_of(&self.control_params),
+        );
+        if self.control.halted == 0 {
+            self.write_args(gpu);
+        }
+    }
+
+    /// Rebuilds the neighbour list now with the GPU bin and neighbours stages (growing the
+    /// buffers if needed), whatever the displacement.
+    pub fn rebuild(&mut self, gpu: &Gpu) -> Result<()> {
+        loop {
+            self.control.rebuild = 1;
+            self.control.halted = 0;
+            self.control.event = 0;
+            self.write_control(gpu);
+            self.write_args(gpu);
+            let mut encoder = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("rebuild"),
+                });
+            {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("rebuild"),
+                    timestamp_writes: None,
+                });
+                self.record_rebuild(&mut pass);
+            }
+            gpu.queue.submit([encoder.finish()]);
+            let c = self.read_control(gpu)?;
+            if c.event == EVENT_OVERFLOW {
+                self.grow_list(gpu, c.needed)?;
+                continue;
+            }
+            self.control.rebuild = 0;
+            self.write_control(gpu);
+            self.write_args(gpu);
+            return Ok(());
+        }
+    }
+
+    /// One dispatch of the forces stage on the current list (no integration).
+    pub fn forces(&self, gpu: &Gpu) -> Result<()> {
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("forces"),
+            });
+        self.kernels
+            .forces
+            .dispatch(gpu, &mut encoder, &self.binds.forces, self.n)?;
+        gpu.queue.submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// `steps` bare steps (forces then integrate) on the current list, without rebuilds,
+    /// reduction or control: valid while no particle moves more than half the skin.
+    pub fn raw_steps(&self, gpu: &Gpu, steps: u64) -> Result<()> {
+        let mut left = steps;
+        while left > 0 {
+            let k = left.min(1000);
+            let mut encoder = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("raw steps"),
+                });
+            for _ in 0..k {
+                self.kernels
+                    .forces
+                    .dispatch(gpu, &mut encoder, &self.binds.forces, self.n)?;
+                self.kernels.integrate.dispatch(
+                    gpu,
+                    &mut encoder,
+                    &self.binds.integrate,
+                    self.n,
+                )?;
+            }
+            gpu.queue.submit([encoder.finish()]);
+            left -= k;
+        }
+        Ok(())
+    }
+
+    /// The reduce stage over the current wall reactions and positions, read back.
+    pub fn reduce(&self, gpu: &Gpu) -> Result<GpuReduction> {
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("reduce"),
+            });
+        self.kernels.reduce_partials.dispatch(
+            gpu,
+            &mut encoder,
+            &self.binds.reduce_partials,
+            self.n,
+        )?;
+        self.kernels
+            .reduce_final
+            .dispatch(gpu, &mut encoder, &self.binds.reduce_final, 1)?;
+        gpu.queue.submit([encoder.finish()]);
+        self.last_reduction(gpu)
+    }
+
+    /// The reduction of the last step, read back.
+    pub fn last_reduction(&self, gpu: &Gpu) -> Result<GpuReduction> {
+        Ok(read_buffer::<GpuReduction>(gpu, &self.b.reduction)?[0])
+    }
+
+    /// Positions (hi + lo, in f64) and velocities read back.
+    pub fn read_motion(&self, gpu: &Gpu) -> Result<(Vec<DVec3>, Vec<DVec3>)> {
+        let n = self.n as usize;
+        let hi: Vec<[f32; 4]> = read_buffer(gpu, &self.b.pos_hi)?;
+        let lo: Vec<[f32; 4]> = read_buffer(gpu, &self.b.pos_lo)?;
+        let vel: Vec<[f32; 4]> = read_buffer(gpu, &self.b.vel)?;
+        let pos = (0..n).map(|i| ds_vec(&hi[i], &lo[i])).collect();
+        Ok((pos, vel[..n].iter().map(dvec).collect()))
+    }
+
+    /// Reads forces, torques, histories and wall reactions back.
+    pub fn read(&self, gpu: &Gpu) -> Result<GpuForceResult> {
+        let n = self.n as usize;
+        let force: Vec<[f32; 4]> = read_buffer(gpu, &self.b.force)?;
+        let torque: Vec<[f32; 4]> = read_buffer(gpu, &self.b.torque)?;
+        let wall_force: Vec<[f32; 4]> = read_buffer(gpu, &self.b.wall_force)?;
+        let total = read_buffer::<u32>(gpu, &self.b.offsets)?[n] as usize;
+        let mut entries: Vec<GpuEntry> = read_buffer(gpu, &self.b.entries)?;
+        entries.truncate(total);
+        Ok(GpuForceResult {
+            force: force[..n].iter().map(dvec).collect(),
+            torque: torque[..n].iter().map(dvec).collect(),
+            entries,
+            wall_hist: read_buffer(gpu, &self.b.wall_hist)?,
+            wall_force: wall_force[..NUM_WALLS * n].iter().map(dvec).collect(),
+        })
+    }
+
+    /// The current neighbour list with its histories, read back.
+    pub fn read_list(&self, gpu: &Gpu) -> Result<NeighbourList> {
+        let n = self.n as usize;
+        let offsets: Vec<u32> = read_buffer(gpu, &self.b.offsets)?;
+        let offsets = offsets[..n + 1].to_vec();
+        let total = offsets[n] as usize;
+        let entries: Vec<GpuEntry> = read_buffer(gpu, &self.b.entries)?;
+        let ref_hi: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_hi)?;
+        let ref_lo: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_lo)?;
+        Ok(NeighbourList {
+            offsets,
+            entries: entries[..total]
+                .iter()
+                .map(|e| NeighbourEntry {
+                    partner: e.partner,
+                    history: e.history(),
+                })
+                .collect(),
+            ref_pos: (0..n).map(|i| ds_vec(&ref_hi[i], &ref_lo[i])).collect(),
+            ref_radius: ref_hi[..n].iter().map(|r| r[3] as f64).collect(),
+            builds: self.base_builds + self.control.builds as u64,
+        })
+    }
+
+    /// Copies the device state into `sim` (positions, velocities, list and histories,
+    /// walls, the last step's wall totals, step count and time).
+    pub fn download(&mut self, gpu: &Gpu, sim: &mut Simulation) -> Result<()> {
+        let n = self.n as usize;
+        self.read_control(gpu)?;
+        let hi: Vec<[f32; 4]> = read_buffer(gpu, &self.b.pos_hi)?;
+        let lo: Vec<[f32; 4]> = read_buffer(gpu, &self.b.pos_lo)?;
+        let vel: Vec<[f32; 4]> = read_buffer(gpu, &self.b.vel)?;
+        let omega: Vec<[f32; 4]> = read_buffer(gpu, &self.b.omega)?;
+        let p = &mut sim.particles;
+        for i in 0..n {
+            p.pos[i] = ds_vec(&hi[i], &lo[i]);
+            p.vel[i] = dvec(&vel[i]);
+            p.omega[i] = dvec(&omega[i]);
+        }
+        sim.neighbours = self.read_list(gpu)?;
+        let wall_hist: Vec<GpuEntry> = read_buffer(gpu, &self.b.wall_hist)?;
+        for (i, h) in sim.wall_history.iter_mut().enumerate() {
+            for (k, slot) in h.iter_mut().enumerate() {
+                *slot = wall_hist[NUM_WALLS * i + k].history();
+            }
+        }
+        let walls: Vec<GpuWall> = read_buffer(gpu, &self.b.walls)?;
+        for (w, g) in sim.walls.iter_mut().zip(&walls) {
+            w.position_m = g.position as f64 + g.position_lo as f64;
+            w.velocity_m_per_s = g.velocity as f64;
+            w.enabled = g.enabled != 0;
+        }
+        let r = self.last_reduction(gpu)?;
+        let mut totals = WallTotals::default();
+        for k in 0..NUM_WALLS {
+            totals.force[k] = dvec(&r.wall[k]);
+            totals.contacts[k] = r.wall[k][3] as u32;
+        }
+        totals.die_radial_n = r.die_radial as f64;
+        sim.wall_totals = totals;
+        sim.steps = self.base_steps + self.control.step as u64;
+        sim.time_s = sim.steps as f64 * self.dt_s;
+        self.refit_grid(gpu, &sim.particles.pos);
+        Ok(())
+    }
+}
+
+/// Grid-stride workgroups for `count` invocations.
+fn stride_groups(count: u64) -> u32 {
+    groups(count, WG).min(MAX_STRIDE_GROUPS)
+}
+
+fn commit_groups(n: u32, capacity: u32) -> u32 {
+    stride_groups(capacity.max(n + 1) as u64)
+}
+
+/// Control parameters for `n` particles.
+fn control_params(
+    punch: Option<&PunchControl>,
+    params: &crate::engine::state::SimParams,
+    n: u32,
+    capacity: u32,
+    cells: u32,
+) -> GpuControlParams {
+    let mut cp = GpuControlParams {
+        dt: params.dt_s as f32,
+        half_skin: (0.5 * params.skin_m) as f32,
+        floor_fraction: SPEED_FLOOR_FRACTION as f32,
+        groups_n: groups(n as u64, WG),
+        groups_cells: stride_groups(cells as u64 + 1),
+        blocks_cells: groups(cells as u64, SCAN_BLOCK),
+        blocks_n: groups(n as u64, SCAN_BLOCK),
+        groups_commit: commit_groups(n, capacity),
+        area: 1.0,
+        ..Default::default()
+    };
+    if let Some(p) = punch {
+        cp.punch = 1;
+        cp.area = p.area_m2 as f32;
+        cp.target_pa = p.target_pa as f32;
+        cp.stroke_end = p.stroke_end_m as f32;
+        cp.mean_speed = p.profile.mean_speed_m_per_s as f32;
+        cp.stroke_time = p.profile.stroke_time_s as f32;
+        cp.profile = match p.profile.kind {
+            SpeedProfile::Constant => 0,
+            SpeedProfile::Sinusoidal => 1,
+        };
+    }
+    cp
+}
+
+/// A device grid over the bounding box of `pos` with one cell of margin on every side.
+fn device_grid(pos: &[DVec3], range_m: f64, n: usize) -> GpuGrid {
+    let (lo, hi) = pos.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(lo, hi), p| (lo.min(*p), hi.max(*p)),
+    );
+    let min_cell = range_m * CELL_GUARD;
+    let (cell, dims) = grid_shape(
+        (hi - lo).max(DVec3::ZERO) + DVec3::splat(2.0 * min_cell),
+        min_cell,
+        MAX_CELLS_PER_PARTICLE * n as f64,
+    );
+    let origin = lo - DVec3::splat(cell);
+    GpuGrid {
+        origin: origin.as_vec3().to_array(),
+        cell: cell as f32,
+        dims: [dims[0] as u32, dims[1] as u32, dims[2] as u32],
+        n_cells: (dims[0] * dims[1] * dims[2]) as u32,
+    }
+}
+
+fn make_binds(gpu: &Gpu, k: &Kernels, b: &Buffers) -> Binds {
+    let scan = |params: &wgpu::Buffer, data: &wgpu::Buffer, sums: &wgpu::Buffer| {
+        let at = [(0, params), (1, data), (2, sums)];
+        [
+            k.scan_blocks.bind_at(gpu, &at),
+            k.scan_sums.bind_at(gpu, &at),
+            k.scan_add.bind_at(gpu, &at),
+        ]
+    };
+    let search = [
+        (0, &b.params),
+        (1, &b.grid),
+        (2, &b.list),
+        (3, &b.pos_hi),
+        (4, &b.pos_lo),
+        (5, &b.cell_start),
+        (6, &b.sorted),
+        (9, &b.new_offsets),
+        (10, &b.new_entries),
+    ];
+    let mut fill = search.to_vec();
+    fill.extend([(7, &b.offsets), (8, &b.entries)]);
+    Binds {
+        bin_clear: k
+            .bin_clear
+            .bind_at(gpu, &[(1, &b.grid), (3, &b.cell_start), (5, &b.cursor)]),
+        bin_count: k.bin_count.bind_at(
+            gpu,
+            &[
+                (0, &b.params),
+                (1, &b.grid),
+                (2, &b.pos_hi),
+                (3, &b.cell_start),
+                (4, &b.cell_of),
+            ],
+        ),
+        bin_scatter: k.bin_scatter.bind_at(
+            gpu,
+            &[
+                (0, &b.params),
+                (3, &b.cell_start),
+                (4, &b.cell_of),
+                (5, &b.cursor),
+                (6, &b.sorted),
+            ],
+        ),
+        scan_cells: scan(&b.scan_cells, &b.cell_start, &b.cell_sums),
+        scan_n: scan(&b.scan_n, &b.new_offsets, &b.n_sums),
+        neighbours_count: k.neighbours_count.bind_at(gpu, &search),
+        neighbours_fill: k.neighbours_fill.bind_at(gpu, &fill),
+        neighbours_check: k.neighbours_check.bind_at(
+            gpu,
+            &[
+                (0, &b.params),
+                (2, &b.list),
+                (9, &b.new_offsets),
+                (11, &b.ctrl),
+                (12, &b.args),
+            ],
+        ),
+        neighbours_commit: k.neighbours_commit.bind_at(
+            gpu,
+            &[
+                (0, &b.params),
+                (3, &b.pos_hi),
+                (4, &b.pos_lo),
+                (7, &b.offsets),
+                (8, &b.entries),
+                (9, &b.new_offsets),
+                (10, &b.new_entries),
+                (11, &b.ctrl),
+                (13, &b.ref_hi),
+                (14, &b.ref_lo),
+            ],
+        ),
+        forces: k.forces.bind(
+            gpu,
+            &[
+                &b.params,
+                &b.pos_hi,
+                &b.pos_lo,
+                &b.vel,
+                &b.omega,
+                &b.info,
+                &b.offsets,
+                &b.entries,
+                &b.wall_hist,
+                &b.pairs,
+                &b.wall_pairs,
+                &b.walls,
+                &b.force,
+                &b.torque,
+                &b.wall_force,
+            ],
+        ),
+        integrate: k.integrate.bind(
+            gpu,
+            &[
+                &b.params, &b.pos_hi, &b.pos_lo, &b.vel, &b.omega, &b.force, &b.torque, &b.walls,
+            ],
+        ),
+        reduce_partials: k.reduce_partials.bind(
+            gpu,
+            &[
+                &b.params,
+                &b.wall_force,
+                &b.pos_hi,
+                &b.pos_lo,
+                &b.ref_hi,
+                &b.ref_lo,
+                &b.partials,
+            ],
+        ),
+        reduce_final: k
+            .reduce_final
+            .bind_at(gpu, &[(0, &b.params), (6, &b.partials), (7, &b.reduction)]),
+        control: k.control.bind(
+            gpu,
+            &[&b.control_params, &b.ctrl, &b.reduction, &b.walls, &b.args],
+        ),
+    }
+}

@@ -1,0 +1,241 @@
+//! The whole GPU engine against the CPU reference (SPEC §11): the bin and neighbours stages
+//! rebuild the same list with the same histories and grow it when full; a whole compaction
+//! on both backends gives the same curves; two GPU runs are bitwise identical.
+
+mod common;
+
+use std::collections::BTreeSet;
+
+use tabletdem::engine::control::ControlState;
+use tabletdem::engine::gpu::simulation::{round_to_gpu_state, GpuSimulation};
+use tabletdem::engine::state::NeighbourList;
+use tabletdem::engine::{Device, Simulation};
+use tabletdem::protocol::compaction::{compact, CompactionOutcome};
+use tabletdem::protocol::packing::generate_packing;
+
+/// Pairs (i < j) of a neighbour list.
+fn pairs(sim: &Simulation) -> BTreeSet<(u32, u32)> {
+    let nl = &sim.neighbours;
+    (0..sim.particles.len())
+        .flat_map(|i| nl.of(i).iter().map(move |e| (i as u32, e.partner)))
+        .filter(|(i, j)| i < j)
+        .collect()
+}
+
+#[test]
+fn gpu_rebuild_gives_the_cpu_list_with_histories_and_grows_when_full() {
+    let Some(gpu) = common::gpu() else { return };
+    let s = common::small_tablet(1500, 0.5, 100.0);
+    let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
+    let die = tabletdem::engine::state::die_walls(s.config.die.radius_m, 1.0);
+    let params = tabletdem::protocol::sim_params(&s, 1e-5);
+    let mut sim = Simulation::new(packing, die, s.pairs.clone(), params);
+    // Some steps so that the contacts carry non-trivial histories.
+    for _ in 0..200 {
+        sim.step();
+    }
+    round_to_gpu_state(&mut sim);
+    let before = sim.clone();
+    // From no list at all, with the smallest buffers allowed: the rebuild overflows them
+    // and must grow them.
+    let mut bare = sim.clone();
+    bare.neighbours = NeighbourList::default();
+    let mut g = GpuSimulation::upload(&gpu, &bare, None, &ControlState::default()).unwrap();
+    g.resize_list(&gpu, sim.particles.len() as u32 + 1).unwrap();
+    let small = g.list_capacity();
+    g.rebuild(&gpu).unwrap();
+    let grown = g.read_list(&gpu).unwrap();
+    assert!(
+        g.list_capacity() > small && g.list_capacity() as usize >= grown.entries.len(),
+        "capacity {small} → {}",
+        g.list_capacity()
+    );
+    // From the CPU's list: the GPU rebuild carries its histories over.
+    let mut g = GpuSimulation::upload(&gpu, &before, None, &ControlState::default()).unwrap();
+    g.rebuild(&gpu).unwrap();
+    let list = g.read_list(&gpu).unwrap();
+    assert_eq!(
+        grown.entries.iter().map(|e| e.partner).collect::<Vec<_>>(),
+        list.entries.iter().map(|e| e.partner).collect::<Vec<_>>(),
+        "the grown list has the same pairs"
+    );
+    // The CPU rebuild from the same positions, carrying the same histories.
+    sim.rebuild();
+    let mut gpu_sim = sim.clone();
+    gpu_sim.neighbours = list;
+    let (want, got) = (pairs(&sim), pairs(&gpu_sim));
+    // Only pairs within f32 rounding of the reach ri + rj + skin may differ (the GPU
+    // measures the distance in f32 from double-single positions).
+    let p = &sim.particles;
+    for &(i, j) in want.symmetric_difference(&got) {
+        let (i, j) = (i as usize, j as usize);
+        let reach = p.radius[i] + p.radius[j] + sim.params.skin_m;
+        let d = (p.pos[i] - p.pos[j]).length();
+        assert!(
+            (d - reach).abs() <= 1e-6 * reach,
+            "pair ({i}, {j}) differs: distance {d:e}, reach {reach:e}"
+        );
+    }
+    assert!(
+        want.len() > 2 * p.len(),
+        "{} pairs: a packed state",
+        want.len()
+    );
+    // Lists sorted by partner, both directions stored, histories carried over exactly.
+    let mut carried = 0;
+    for i in 0..p.len() {
+        let row = gpu_sim.neighbours.of(i);
+        assert!(row.windows(2).all(|w| w[0].partner < w[1].partner));
+        for e in row {
+            let j = e.partner as usize;
+            assert!(gpu_sim
+                .neighbours
+                .of(j)
+                .iter()
+                .any(|b| b.partner as usize == i));
+            if let Some(c) = sim.neighbours.of(i).iter().find(|c| c.partner == e.partner) {
+                assert_eq!(c.history, e.history, "history of ({i}, {j})");
+                carried += c.history.active as usize;
+            }
+        }
+    }
+    assert!(carried > p.len(), "{carried} contacts carried over");
+    assert_eq!(gpu_sim.neighbours.ref_pos, sim.particles.pos);
+}
+
+fn porosity_by_step(o: &CompactionOutcome, dt: f64, every: u64) -> Vec<(u64, f64, f64)> {
+    let t = o.series.column("t_s").unwrap();
+    let phi = o.series.column("porosity").unwrap();
+    let pressure = o.series.column("pressure_mpa").unwrap();
+    (0..t.len())
+        .map(|k| ((t[k] / dt).round() as u64, phi[k], pressure[k]))
+        .filter(|(step, _, _)| step % every == 0)
+        .collect()
+}
+
+#[test]
+fn whole_compaction_on_the_gpu_matches_the_cpu() {
+    let Some(device) = common::gpu_device() else {
+        return;
+    };
+    // 2,000 PH101 spheres; mass scaling 1e4 and dt = 1e-6 s keep the run to 5,700 steps.
+    let s = common::setup(
+        r#"
+        name = "parity"
+        [formulation]
+        components = [{ material = "PH101", count = 2000 }]
+        [die]
+        radius_m = 0.585e-3
+        [compaction]
+        mean_speed_m_per_s = 0.25
+        target_pressure_mpa = 100
+        [numerics]
+        dt_s = 1e-6
+        mass_scaling = 1e4
+        output_interval_s = 1e-4
+        "#,
+    );
+    let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
+    let cpu = compact(&s, packing.clone(), &Device::Cpu, false).unwrap();
+    let gpu = compact(&s, packing, &device, false).unwrap();
+    assert_eq!(gpu.summary.backend, "gpu");
+    let every = (s.config.numerics.output_interval_s / s.config.numerics.dt_s).round() as u64;
+    let (a, b) = (
+        porosity_by_step(&cpu, s.config.numerics.dt_s, every),
+        porosity_by_step(&gpu, s.config.numerics.dt_s, every),
+    );
+    let common_steps: Vec<_> = a
+        .iter()
+        .filter_map(|x| b.iter().find(|y| y.0 == x.0).map(|y| (x, y)))
+        .collect();
+    assert!(
+        common_steps.len() + 2 >= a.len().max(b.len()),
+        "output times differ"
+    );
+    let mut worst = 0.0f64;
+    for (x, y) in &common_steps {
+        worst = worst.max((x.1 - y.1).abs());
+        assert!(
+            (x.1 - y.1).abs() <= 0.005,
+            "step {}: porosity {} (CPU) vs {} (GPU)",
+            x.0,
+            x.1,
+            y.1
+        );
+    }
+    let (pc, pg) = (cpu.summary.peak_pressure_mpa, gpu.summary.peak_pressure_mpa);
+    eprintln!(
+        "{} output times, largest porosity difference {worst:.4}; peak {pc:.3} vs {pg:.3} MPa",
+        common_steps.len()
+    );
+    assert!(
+        (pc - pg).abs() <= 0.01 * pc,
+        "peak pressure {pc} vs {pg} MPa"
+    );
+    for (label, x, y) in [
+        ("at peak", &cpu.summary.at_peak, &gpu.summary.at_peak),
+        (
+            "after unloading",
+            &cpu.summary.after_unloading,
+            &gpu.summary.after_unloading,
+        ),
+        (
+            "after ejection",
+            &cpu.summary.after_ejection,
+            &gpu.summary.after_ejection,
+        ),
+    ] {
+        assert!(
+            (x.porosity - y.porosity).abs() <= 0.005,
+            "porosity {label}: {} vs {}",
+            x.porosity,
+            y.porosity
+        );
+    }
+}
+
+#[test]
+fn two_gpu_runs_are_bitwise_identical() {
+    let Some(device) = common::gpu_device() else {
+        return;
+    };
+    let s = common::setup(
+        r#"
+        name = "repeat"
+        [formulation]
+        components = [{ material = "PH101", count = 300 }, { material = "CCS", count = 60 }]
+        [die]
+        radius_m = 0.3e-3
+        [compaction]
+        mean_speed_m_per_s = 0.25
+        target_pressure_mpa = 100
+        [numerics]
+        dt_s = 1e-6
+        mass_scaling = 1e4
+        output_interval_s = 1e-4
+        "#,
+    );
+    let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
+    let a = compact(&s, packing.clone(), &device, false).unwrap();
+    let b = compact(&s, packing, &device, false).unwrap();
+    assert!(a.series.column("t_s").unwrap().len() > 20);
+    for name in [
+        "t_s",
+        "porosity",
+        "pressure_mpa",
+        "kinetic_energy_j",
+        "contacts",
+    ] {
+        let (x, y) = (
+            a.series.column(name).unwrap(),
+            b.series.column(name).unwrap(),
+        );
+        assert!(
+            x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()) && x.len() == y.len(),
+            "column {name} differs"
+        );
+    }
+    assert_eq!(a.sim.particles.pos, b.sim.particles.pos);
+    assert_eq!(a.sim.particles.vel, b.sim.particles.vel);
+    assert_eq!(a.sim.neighbours.entries, b.sim.neighbours.entries);
+}
