@@ -1,7 +1,8 @@
 //! Engine throughput on a dense compacted packing (~10,000 PH101 spheres loaded to ~100 MPa
-//! in the 1 mm die), in particle-steps per second: the CPU step, the GPU forces + integrate
-//! step (when an adapter exists), the neighbour rebuild and the voxel porosity. Results go
-//! into docs/performance.md.
+//! in the 1 mm die), in particle-steps per second: the CPU step and neighbour rebuild, the
+//! whole GPU step at 10k, 100k and 1M particles (10 and 100 copies of the tablet side by
+//! side; when an adapter exists) with a per-stage breakdown from timestamp queries, and the
+//! voxel porosity. Results go into docs/performance.md.
 //!
 //! The dense state is built once (packing, then loading with mass scaling) and cached under
 //! target/bench-cache/; the timed steps use the article's dt = 1e-8 s without mass scaling.
@@ -12,7 +13,8 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::{DVec2, DVec3};
 use tabletdem::analysis::porosity::{voxel_porosity, Region};
 use tabletdem::config::{Config, Setup};
-use tabletdem::engine::state::{die_walls, Particles, UPPER_PUNCH};
+use tabletdem::engine::gpu::GpuSimulation;
+use tabletdem::engine::state::{die_walls, Particles, DIE_WALL, UPPER_PUNCH};
 use tabletdem::engine::Device;
 use tabletdem::engine::Simulation;
 use tabletdem::io::packing::{read_packing, write_packing};
@@ -70,6 +72,35 @@ fn dense_state(setup: &Setup) -> (Particles, f64) {
     (sim.particles, z)
 }
 
+/// `copies` copies of the dense tablet side by side on a square grid between the same
+/// punches, the die wall off (one die cannot hold them): a dense state of any size with the
+/// tablet's contact structure. One copy is the tablet in its die.
+fn tile(sim: &Simulation, copies: usize) -> Simulation {
+    if copies == 1 {
+        return sim.clone();
+    }
+    let side = (copies as f64).sqrt().ceil() as usize;
+    let pitch = 2.1 * sim.walls[DIE_WALL].position_m;
+    let mut p = Particles::default();
+    for k in 0..copies {
+        let offset = DVec3::new(
+            (k % side) as f64 - 0.5 * (side - 1) as f64,
+            (k / side) as f64 - 0.5 * (side - 1) as f64,
+            0.0,
+        ) * pitch;
+        for i in 0..sim.particles.len() {
+            let q = &sim.particles;
+            let idx = p.len();
+            p.push(q.pos[i] + offset, q.radius[i], q.material[i], 1.0);
+            p.mass[idx] = q.mass[i];
+            p.inertia[idx] = q.inertia[i];
+        }
+    }
+    let mut walls = sim.walls;
+    walls[DIE_WALL].enabled = false;
+    Simulation::new(p, walls, sim.pairs.clone(), sim.params)
+}
+
 fn engine(c: &mut Criterion) {
     let setup = setup();
     let (particles, punch_z) = dense_state(&setup);
@@ -99,23 +130,45 @@ fn engine(c: &mut Criterion) {
 
     if let Ok(Some(gpu)) = tabletdem::engine::gpu::Gpu::new() {
         eprintln!(
-            "GPU adapter: {} ({})",
-            gpu.adapter.name, gpu.adapter.device_type
+            "GPU adapter: {} ({}), timestamp queries: {}",
+            gpu.adapter.name, gpu.adapter.device_type, gpu.timestamps
         );
-        // 100 steps per iteration, one submission each 1,000 steps, waiting at the end.
-        const STEPS: u64 = 100;
-        let stepper =
-            tabletdem::engine::gpu::GpuSimulation::upload(&gpu, &sim, None, &Default::default())
-                .expect("upload");
         let mut g = c.benchmark_group("gpu_engine");
         g.sample_size(10);
-        g.throughput(Throughput::Elements(STEPS * sim.particles.len() as u64));
-        g.bench_function("forces_integrate_dense_10k", |b| {
-            b.iter(|| {
-                stepper.raw_steps(&gpu, STEPS).expect("steps");
-                gpu.wait().expect("wait");
-            })
-        });
+        for copies in [1usize, 10, 100] {
+            let n = copies * sim.particles.len();
+            let tiled = tile(&sim, copies);
+            let mut gs = match GpuSimulation::upload(&gpu, &tiled, None, &Default::default()) {
+                Ok(gs) => gs,
+                Err(e) => {
+                    eprintln!("GPU, {n} particles: skipped ({e})");
+                    continue;
+                }
+            };
+            // Whole steps (rebuild passes, forces, integrate, reduce, control), as runs do;
+            // fewer per iteration for the larger states.
+            let steps = (1_000_000 / n as u64).clamp(10, 100);
+            gs.advance(&gpu, steps).expect("warm-up");
+            if let Ok(Some(stages)) = gs.profile(&gpu, 50) {
+                let total: f64 = stages.iter().map(|s| s.1).sum();
+                let line: Vec<String> = stages
+                    .iter()
+                    .map(|(s, t)| format!("{s} {:.1}%", 100.0 * t / total))
+                    .collect();
+                eprintln!(
+                    "GPU, {n} particles: {:.3e} s per step timed per dispatch ({})",
+                    total,
+                    line.join(", ")
+                );
+            }
+            g.throughput(Throughput::Elements(steps * n as u64));
+            g.bench_function(format!("step_dense_{}k", n / 1000), |b| {
+                b.iter(|| {
+                    gs.advance(&gpu, steps).expect("steps");
+                    gpu.wait().expect("wait");
+                })
+            });
+        }
         g.finish();
     } else {
         eprintln!("no GPU adapter: GPU benchmarks skipped");

@@ -69,7 +69,8 @@ struct CommonArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-    /// Engine: `auto` (a GPU adapter if there is one, else the CPU), `gpu` or `cpu`.
+    /// Engine: `auto` (a hardware GPU if there is one, else the CPU engine), `gpu` (any
+    /// adapter, software ones such as lavapipe included) or `cpu`.
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     backend: Backend,
 }
@@ -166,7 +167,8 @@ fn execute(cli: Cli) -> Result<()> {
             for (i, a) in adapters.iter().enumerate() {
                 println!(
                     "{i}: {} [{} {}] driver {}\n   storage buffers/stage {}, storage binding {} MiB, \
-                     buffer {} MiB, invocations/workgroup {}, workgroups/dim {}",
+                     buffer {} MiB, invocations/workgroup {}, workgroups/dim {}, \
+                     timestamp queries {}",
                     a.name,
                     a.backend,
                     a.device_type,
@@ -175,7 +177,8 @@ fn execute(cli: Cli) -> Result<()> {
                     a.max_storage_buffer_binding_size_bytes >> 20,
                     a.max_buffer_size_bytes >> 20,
                     a.max_compute_invocations_per_workgroup,
-                    a.max_compute_workgroups_per_dimension
+                    a.max_compute_workgroups_per_dimension,
+                    if a.timestamp_queries { "yes" } else { "no" }
                 );
             }
             Ok(())

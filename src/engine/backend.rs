@@ -16,10 +16,11 @@ use crate::error::{Error, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
-    /// The best GPU adapter if there is one, else the CPU.
+    /// The best hardware GPU adapter if there is one, else the CPU engine (a software
+    /// adapter such as lavapipe is slower than the CPU engine on the same cores).
     #[default]
     Auto,
-    /// The GPU; an error when no adapter is found.
+    /// The best GPU adapter, software ones included; an error when there is none.
     Gpu,
     /// The CPU reference engine.
     Cpu,
@@ -32,12 +33,13 @@ pub enum Device {
 }
 
 impl Device {
-    /// Resolves a backend choice: `auto` opens the best GPU adapter if any, `gpu` fails
-    /// without one.
+    /// Resolves a backend choice: `auto` opens the best hardware GPU adapter if any, `gpu`
+    /// the best adapter of any kind and fails without one.
     pub fn open(backend: Backend) -> Result<Device> {
         match backend {
             Backend::Cpu => Ok(Device::Cpu),
-            Backend::Auto | Backend::Gpu => Device::choose(backend, Gpu::new()?),
+            Backend::Auto => Device::choose(backend, Gpu::new_hardware()?),
+            Backend::Gpu => Device::choose(backend, Gpu::new()?),
         }
     }
 

@@ -46,23 +46,19 @@ pub struct RunSummary {
     pub compaction: CompactionSummary,
 }
 
-/// The loose packing for a run: imported when a file is named, generated otherwise.
-pub fn obtain_packing(
+/// The packing named by `file` or the config's `packing.file`, read and checked; `None`
+/// when neither names one (the run generates it).
+pub fn named_packing(
     setup: &Setup,
     file: Option<&Path>,
-    device: &Device,
-    progress: bool,
-) -> Result<(Particles, PackingReport)> {
-    let file = file.or(setup.config.packing.file.as_deref());
-    match file {
-        Some(path) => {
-            let spheres = read_packing(path)?;
-            let particles = from_packed(&spheres, setup, &path.display().to_string())?;
-            let report = measure_packing(&particles, setup.config.die.radius_m);
-            Ok((particles, report))
-        }
-        None => generate_packing(setup, device, progress),
-    }
+) -> Result<Option<(Particles, PackingReport)>> {
+    let Some(path) = file.or(setup.config.packing.file.as_deref()) else {
+        return Ok(None);
+    };
+    let spheres = read_packing(path)?;
+    let particles = from_packed(&spheres, setup, &path.display().to_string())?;
+    let report = measure_packing(&particles, setup.config.die.radius_m);
+    Ok(Some((particles, report)))
 }
 
 /// A line warning about the time step, if it deserves one.
@@ -82,12 +78,15 @@ pub fn dt_warning(setup: &Setup) -> Option<String> {
 pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     // Read every input (and make the packing) before creating the output directory.
     check_output_dir(&opts.output, opts.force)?;
+    let named = named_packing(setup, opts.packing_file.as_deref())?;
     let device = Device::open(opts.backend)?;
     if opts.progress {
         eprintln!("engine: {}", device.describe());
     }
-    let (packing, packing_report) =
-        obtain_packing(setup, opts.packing_file.as_deref(), &device, opts.progress)?;
+    let (packing, packing_report) = match named {
+        Some(p) => p,
+        None => generate_packing(setup, &device, opts.progress)?,
+    };
     prepare_output_dir(&opts.output, opts.force)?;
     write_packing(
         &opts.output.join("packing.csv"),

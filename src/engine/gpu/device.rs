@@ -16,6 +16,8 @@ pub struct AdapterSummary {
     pub max_buffer_size_bytes: u64,
     pub max_compute_invocations_per_workgroup: u32,
     pub max_compute_workgroups_per_dimension: u32,
+    /// Whether the adapter can time passes (per-stage benchmark breakdown).
+    pub timestamp_queries: bool,
 }
 
 /// Vulkan, Metal and DX12: the compute backends (GL lacks what the kernels need).
@@ -51,6 +53,7 @@ fn summary(a: &wgpu::Adapter) -> AdapterSummary {
         max_buffer_size_bytes: l.max_buffer_size,
         max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,
         max_compute_workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
+        timestamp_queries: a.features().contains(wgpu::Features::TIMESTAMP_QUERY),
     }
 }
 
@@ -71,6 +74,8 @@ pub struct Gpu {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     pub limits: wgpu::Limits,
+    /// Whether timestamp queries were enabled (the adapter offers them).
+    pub timestamps: bool,
 }
 
 impl Gpu {
@@ -82,18 +87,34 @@ impl Gpu {
             .map_err(|e| Error::Run(format!("GPU poll failed: {e}")))
     }
 
-    /// Opens the best adapter; `Ok(None)` when there is none.
+    /// Opens the best adapter, software ones (lavapipe) included; `Ok(None)` when there is
+    /// none.
     pub fn new() -> Result<Option<Gpu>> {
-        let Some(adapter) = sorted_adapters()
-            .into_iter()
-            .find(|a| a.get_info().device_type != wgpu::DeviceType::Other)
-        else {
+        Gpu::open(true)
+    }
+
+    /// Opens the best hardware adapter; `Ok(None)` when there is none (a software adapter
+    /// such as lavapipe runs the kernels on the CPU, slower than the CPU engine).
+    pub fn new_hardware() -> Result<Option<Gpu>> {
+        Gpu::open(false)
+    }
+
+    fn open(software: bool) -> Result<Option<Gpu>> {
+        let Some(adapter) = sorted_adapters().into_iter().find(|a| {
+            let t = a.get_info().device_type;
+            t != wgpu::DeviceType::Other && (software || t != wgpu::DeviceType::Cpu)
+        }) else {
             return Ok(None);
         };
         let limits = adapter.limits();
+        let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("tabletdem"),
-            required_features: wgpu::Features::empty(),
+            required_features: if timestamps {
+                wgpu::Features::TIMESTAMP_QUERY
+            } else {
+                wgpu::Features::empty()
+            },
             required_limits: limits.clone(),
             experimental_features: wgpu::ExperimentalFeatures::disabled(),
             memory_hints: wgpu::MemoryHints::Performance,
@@ -110,6 +131,7 @@ impl Gpu {
             device,
             queue,
             limits,
+            timestamps,
         }))
     }
 }

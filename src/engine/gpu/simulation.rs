@@ -105,6 +105,14 @@ pub struct GpuForceResult {
     pub wall_force: Vec<DVec3>,
 }
 
+/// One dispatch of a step.
+struct Dispatch<'a> {
+    stage: &'static str,
+    kernel: &'a Kernel,
+    bind: &'a wgpu::BindGroup,
+    slot: Option<u64>,
+}
+
 /// Compiled kernels, one per entry point.
 struct Kernels {
     bin_clear: Kernel,
@@ -506,57 +514,180 @@ impl GpuSimulation {
             .write_buffer(&self.b.ctrl, 0, bytemuck::bytes_of(&self.control));
     }
 
-    /// Records the rebuild dispatches (bin, scan, neighbours); they dispatch nothing
-    /// unless the indirect arguments flag a rebuild.
-    fn record_rebuild(&self, pass: &mut wgpu::ComputePass) {
+    /// The dispatches of one step in order, each with its stage and its indirect-argument
+    /// slot (`None`: one workgroup, direct). The rebuild dispatches (bin, scan, neighbours)
+    /// dispatch nothing unless the control stage flagged a rebuild; with `rebuild_only` the
+    /// list ends after them.
+    fn step_dispatches(&self, rebuild_only: bool) -> Vec<Dispatch<'_>> {
         let k = &self.kernels;
         let bd = &self.binds;
-        let args = &self.b.args;
-        let at = |slot: u64| 12 * slot;
-        k.bin_clear
-            .record_indirect(pass, &bd.bin_clear, args, at(arg::CELLS));
-        k.bin_count
-            .record_indirect(pass, &bd.bin_count, args, at(arg::REBUILD_N));
-        self.record_scan(pass, &bd.scan_cells, arg::SCAN_CELLS);
-        k.bin_scatter
-            .record_indirect(pass, &bd.bin_scatter, args, at(arg::REBUILD_N));
-        k.neighbours_count
-            .record_indirect(pass, &bd.neighbours_count, args, at(arg::REBUILD_N));
-        self.record_scan(pass, &bd.scan_n, arg::SCAN_N);
-        k.neighbours_check.record(pass, &bd.neighbours_check, 1);
-        k.neighbours_fill
-            .record_indirect(pass, &bd.neighbours_fill, args, at(arg::REBUILD_N));
-        k.neighbours_commit
-            .record_indirect(pass, &bd.neighbours_commit, args, at(arg::COMMIT));
+        let d = |stage, kernel, bind, slot| Dispatch {
+            stage,
+            kernel,
+            bind,
+            slot,
+        };
+        let mut list = vec![
+            d("bin", &k.bin_clear, &bd.bin_clear, Some(arg::CELLS)),
+            d("bin", &k.bin_count, &bd.bin_count, Some(arg::REBUILD_N)),
+            d(
+                "bin",
+                &k.scan_blocks,
+                &bd.scan_cells[0],
+                Some(arg::SCAN_CELLS),
+            ),
+            d("bin", &k.scan_sums, &bd.scan_cells[1], Some(arg::SCAN_ONE)),
+            d("bin", &k.scan_add, &bd.scan_cells[2], Some(arg::SCAN_CELLS)),
+            d("bin", &k.bin_scatter, &bd.bin_scatter, Some(arg::REBUILD_N)),
+            d(
+                "neighbours",
+                &k.neighbours_count,
+                &bd.neighbours_count,
+                Some(arg::REBUILD_N),
+            ),
+            d(
+                "neighbours",
+                &k.scan_blocks,
+                &bd.scan_n[0],
+                Some(arg::SCAN_N),
+            ),
+            d(
+                "neighbours",
+                &k.scan_sums,
+                &bd.scan_n[1],
+                Some(arg::SCAN_ONE),
+            ),
+            d("neighbours", &k.scan_add, &bd.scan_n[2], Some(arg::SCAN_N)),
+            d(
+                "neighbours",
+                &k.neighbours_check,
+                &bd.neighbours_check,
+                None,
+            ),
+            d(
+                "neighbours",
+                &k.neighbours_fill,
+                &bd.neighbours_fill,
+                Some(arg::REBUILD_N),
+            ),
+            d(
+                "neighbours",
+                &k.neighbours_commit,
+                &bd.neighbours_commit,
+                Some(arg::COMMIT),
+            ),
+        ];
+        if !rebuild_only {
+            list.extend([
+                d("forces", &k.forces, &bd.forces, Some(arg::STEP)),
+                d("integrate", &k.integrate, &bd.integrate, Some(arg::STEP)),
+                d(
+                    "reduce",
+                    &k.reduce_partials,
+                    &bd.reduce_partials,
+                    Some(arg::STEP),
+                ),
+                d("reduce", &k.reduce_final, &bd.reduce_final, Some(arg::ONE)),
+                d("control", &k.control, &bd.control, None),
+            ]);
+        }
+        list
     }
 
-    /// Records one step: the rebuild dispatches (skipped unless flagged), forces,
-    /// integrate, reduce and control. wgpu orders the dispatches of a pass with barriers.
-    fn record_step(&self, pass: &mut wgpu::ComputePass) {
-        let k = &self.kernels;
-        let bd = &self.binds;
-        let args = &self.b.args;
-        self.record_rebuild(pass);
-        k.forces
-            .record_indirect(pass, &bd.forces, args, 12 * arg::STEP);
-        k.integrate
-            .record_indirect(pass, &bd.integrate, args, 12 * arg::STEP);
-        k.reduce_partials
-            .record_indirect(pass, &bd.reduce_partials, args, 12 * arg::STEP);
-        k.reduce_final
-            .record_indirect(pass, &bd.reduce_final, args, 12 * arg::ONE);
-        k.control.record(pass, &bd.control, 1);
+    /// Records dispatches into one pass (wgpu orders the dispatches of a pass with
+    /// barriers).
+    fn record(&self, pass: &mut wgpu::ComputePass, dispatches: &[Dispatch<'_>]) {
+        for d in dispatches {
+            match d.slot {
+                Some(slot) => d
+                    .kernel
+                    .record_indirect(pass, d.bind, &self.b.args, 12 * slot),
+                None => d.kernel.record(pass, d.bind, 1),
+            }
+        }
     }
 
-    fn record_scan(&self, pass: &mut wgpu::ComputePass, binds: &[wgpu::BindGroup; 3], blocks: u64) {
-        let k = &self.kernels;
-        let args = &self.b.args;
-        k.scan_blocks
-            .record_indirect(pass, &binds[0], args, 12 * blocks);
-        k.scan_sums
-            .record_indirect(pass, &binds[1], args, 12 * arg::SCAN_ONE);
-        k.scan_add
-            .record_indirect(pass, &binds[2], args, 12 * blocks);
+    /// Records `steps` steps into one encoder.
+    fn encode_steps(&self, encoder: &mut wgpu::CommandEncoder, steps: u64, rebuild_only: bool) {
+        let dispatches = self.step_dispatches(rebuild_only);
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("steps"),
+            timestamp_writes: None,
+        });
+        for _ in 0..steps {
+            self.record(&mut pass, &dispatches);
+        }
+    }
+
+    /// GPU time per step of each stage over `steps` steps (rebuilds amortised as they
+    /// fall), from timestamp queries around every dispatch; `None` when the adapter has no
+    /// timestamp queries. Timing every dispatch separately adds a little to each, so the
+    /// sum exceeds the plain step time slightly.
+    pub fn profile(&mut self, gpu: &Gpu, steps: u64) -> Result<Option<Vec<(&'static str, f64)>>> {
+        if !gpu.timestamps {
+            return Ok(None);
+        }
+        let per_step = self.step_dispatches(false).len() as u64;
+        let chunk = (4096 / (2 * per_step)).max(1);
+        let mut totals: Vec<(&'static str, f64)> = Vec::new();
+        let period_s = gpu.queue.get_timestamp_period() as f64 * 1e-9;
+        let mut done = 0;
+        while done < steps {
+            let k = chunk.min(steps - done);
+            let count = (2 * per_step * k) as u32;
+            let set = gpu.device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("stage timestamps"),
+                ty: wgpu::QueryType::Timestamp,
+                count,
+            });
+            let resolve = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamps"),
+                size: 8 * count as u64,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let mut encoder = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("profile"),
+                });
+            let dispatches = self.step_dispatches(false);
+            let mut q = 0u32;
+            for _ in 0..k {
+                for d in &dispatches {
+                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some(d.kernel.name),
+                        timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                            query_set: &set,
+                            beginning_of_pass_write_index: Some(q),
+                            end_of_pass_write_index: Some(q + 1),
+                        }),
+                    });
+                    self.record(&mut pass, std::slice::from_ref(d));
+                    q += 2;
+                }
+            }
+            encoder.resolve_query_set(&set, 0..count, &resolve, 0);
+            gpu.queue.submit([encoder.finish()]);
+            let ticks: Vec<u64> = read_buffer(gpu, &resolve)?;
+            for (i, pair) in ticks.chunks(2).enumerate() {
+                let stage = dispatches[i % dispatches.len()].stage;
+                let t = pair[1].saturating_sub(pair[0]) as f64 * period_s;
+                match totals.iter_mut().find(|(s, _)| *s == stage) {
+                    Some(entry) => entry.1 += t,
+                    None => totals.push((stage, t)),
+                }
+            }
+            self.read_control(gpu)?;
+            if self.control.halted != 0 {
+                break;
+            }
+            done += k;
+        }
+        for t in &mut totals {
+            t.1 /= done.max(1) as f64;
+        }
+        Ok(Some(totals))
     }
 
     /// Reads the device control state into the host copy.
@@ -582,15 +713,7 @@ impl GpuSimulation {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("steps"),
                 });
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("steps"),
-                    timestamp_writes: None,
-                });
-                for _ in 0..k {
-                    self.record_step(&mut pass);
-                }
-            }
+            self.encode_steps(&mut encoder, k, false);
             gpu.queue.submit([encoder.finish()]);
             let c = self.read_control(gpu)?;
             left -= c.step as u64 - before;
@@ -749,13 +872,7 @@ impl GpuSimulation {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("rebuild"),
                 });
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("rebuild"),
-                    timestamp_writes: None,
-                });
-                self.record_rebuild(&mut pass);
-            }
+            self.encode_steps(&mut encoder, 1, true);
             gpu.queue.submit([encoder.finish()]);
             let c = self.read_control(gpu)?;
             if c.event == EVENT_OVERFLOW {
