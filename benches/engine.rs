@@ -1,7 +1,7 @@
 //! Engine throughput on a dense compacted packing (~10,000 PH101 spheres loaded to ~100 MPa
 //! in the 1 mm die), in particle-steps per second: the CPU step and neighbour rebuild, the
-//! whole GPU step at 10k, 100k and 1M particles (10 and 100 copies of the tablet side by
-//! side; when an adapter exists) with a per-stage breakdown from timestamp queries, and the
+//! whole GPU step (when an adapter exists) on the in-die state and on 1, 10 and 100 ejected
+//! tablets side by side (10k, 100k, 1M particles) with a per-stage breakdown from timestamp queries, and the
 //! voxel porosity. Results go into docs/performance.md.
 //!
 //! The dense state is built once (packing, then loading with mass scaling) and cached under
@@ -14,11 +14,11 @@ use glam::{DVec2, DVec3};
 use tabletdem::analysis::porosity::{voxel_porosity, Region};
 use tabletdem::config::{Config, Setup};
 use tabletdem::engine::gpu::GpuSimulation;
-use tabletdem::engine::state::{die_walls, Particles, DIE_WALL, UPPER_PUNCH};
+use tabletdem::engine::state::{die_walls, Particles, SimParams, DIE_WALL, UPPER_PUNCH};
 use tabletdem::engine::Device;
 use tabletdem::engine::Simulation;
 use tabletdem::io::packing::{read_packing, write_packing};
-use tabletdem::protocol::compaction::load_to_target;
+use tabletdem::protocol::compaction::{compact, load_to_target};
 use tabletdem::protocol::packing::{generate_packing, to_packed};
 
 const N: u64 = 10_000;
@@ -72,15 +72,33 @@ fn dense_state(setup: &Setup) -> (Particles, f64) {
     (sim.particles, z)
 }
 
-/// `copies` copies of the dense tablet side by side on a square grid between the same
-/// punches, the die wall off (one die cannot hold them): a dense state of any size with the
-/// tablet's contact structure. One copy is the tablet in its die.
-fn tile(sim: &Simulation, copies: usize) -> Simulation {
-    if copies == 1 {
-        return sim.clone();
+/// The ejected 10k tablet, relaxed on the lower punch (built once, cached).
+fn ejected_state(setup: &Setup) -> Particles {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/bench-cache");
+    let file = dir.join("ejected-10k.csv");
+    if let Ok(spheres) = read_packing(&file) {
+        let mut p = Particles::default();
+        for s in &spheres {
+            p.push(s.pos, s.radius_m, 0, setup.materials[0].density_kg_per_m3);
+        }
+        return p;
     }
+    eprintln!(
+        "building the ejected 10k tablet (once; cached in {})",
+        dir.display()
+    );
+    let (packing, _) = generate_packing(setup, &Device::Cpu, false).expect("packing");
+    let out = compact(setup, packing, &Device::Cpu, false).expect("compaction");
+    std::fs::create_dir_all(&dir).expect("cache dir");
+    write_packing(&file, &to_packed(&out.sim.particles, setup)).expect("cache");
+    out.sim.particles
+}
+
+/// `copies` ejected tablets side by side on the lower punch (a square grid, 2.1 die radii
+/// apart, die and upper punch off): a dense compacted state of any size, at rest.
+fn tablets(setup: &Setup, tablet: &Particles, params: SimParams, copies: usize) -> Simulation {
     let side = (copies as f64).sqrt().ceil() as usize;
-    let pitch = 2.1 * sim.walls[DIE_WALL].position_m;
+    let pitch = 2.1 * setup.config.die.radius_m;
     let mut p = Particles::default();
     for k in 0..copies {
         let offset = DVec3::new(
@@ -88,17 +106,18 @@ fn tile(sim: &Simulation, copies: usize) -> Simulation {
             (k / side) as f64 - 0.5 * (side - 1) as f64,
             0.0,
         ) * pitch;
-        for i in 0..sim.particles.len() {
-            let q = &sim.particles;
-            let idx = p.len();
-            p.push(q.pos[i] + offset, q.radius[i], q.material[i], 1.0);
-            p.mass[idx] = q.mass[i];
-            p.inertia[idx] = q.inertia[i];
+        for i in 0..tablet.len() {
+            p.push(
+                tablet.pos[i] + offset,
+                tablet.radius[i],
+                tablet.material[i],
+                setup.materials[0].density_kg_per_m3,
+            );
         }
     }
-    let mut walls = sim.walls;
+    let mut walls = die_walls(setup.config.die.radius_m, 1.0);
     walls[DIE_WALL].enabled = false;
-    Simulation::new(p, walls, sim.pairs.clone(), sim.params)
+    Simulation::new(p, walls, setup.pairs.clone(), params)
 }
 
 fn engine(c: &mut Criterion) {
@@ -135,16 +154,28 @@ fn engine(c: &mut Criterion) {
         );
         let mut g = c.benchmark_group("gpu_engine");
         g.sample_size(10);
-        for copies in [1usize, 10, 100] {
-            let n = copies * sim.particles.len();
-            let tiled = tile(&sim, copies);
-            let mut gs = match GpuSimulation::upload(&gpu, &tiled, None, &Default::default()) {
+        let ejected = ejected_state(&setup);
+        let cases: Vec<(String, usize)> = vec![
+            ("step_in_die_10k".into(), 0),
+            ("step_tablets_10k".into(), 1),
+            ("step_tablets_100k".into(), 10),
+            ("step_tablets_1m".into(), 100),
+        ];
+        for (name, copies) in cases {
+            let state = if copies == 0 {
+                sim.clone()
+            } else {
+                tablets(&setup, &ejected, sim.params, copies)
+            };
+            let n = state.particles.len();
+            let mut gs = match GpuSimulation::upload(&gpu, &state, None, &Default::default()) {
                 Ok(gs) => gs,
                 Err(e) => {
-                    eprintln!("GPU, {n} particles: skipped ({e})");
+                    eprintln!("GPU {name}: skipped ({e})");
                     continue;
                 }
             };
+            drop(state);
             // Whole steps (rebuild passes, forces, integrate, reduce, control), as runs do;
             // fewer per iteration for the larger states.
             let steps = (1_000_000 / n as u64).clamp(10, 100);
@@ -156,13 +187,14 @@ fn engine(c: &mut Criterion) {
                     .map(|(s, t)| format!("{s} {:.1}%", 100.0 * t / total))
                     .collect();
                 eprintln!(
-                    "GPU, {n} particles: {:.3e} s per step timed per dispatch ({})",
-                    total,
+                    "GPU {name} ({n} particles): {total:.3e} s per step timed per dispatch, \
+                     {} builds so far ({})",
+                    gs.builds(),
                     line.join(", ")
                 );
             }
             g.throughput(Throughput::Elements(steps * n as u64));
-            g.bench_function(format!("step_dense_{}k", n / 1000), |b| {
+            g.bench_function(name, |b| {
                 b.iter(|| {
                     gs.advance(&gpu, steps).expect("steps");
                     gpu.wait().expect("wait");

@@ -9,7 +9,7 @@ use tabletdem::config::{Config, Setup};
 use tabletdem::engine::{Backend, Device};
 use tabletdem::io::packing::write_packing;
 use tabletdem::protocol::packing::{generate_packing, to_packed};
-use tabletdem::protocol::run::{dt_warning, run_compaction, RunOptions, RunSummary};
+use tabletdem::protocol::run::{dt_warning, run_compaction, RunOptions, RunSummary, Stages};
 use tabletdem::{Error, Result};
 
 /// GPU-accelerated DEM of pharmaceutical tablet compaction and disintegration.
@@ -26,6 +26,17 @@ enum Command {
     Run {
         /// Configuration file (TOML).
         config: Option<PathBuf>,
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Disintegration of a tablet: from a packing file (`--from`, an ejected tablet) or,
+    /// without one, after packing and compaction (as `run`).
+    Swell {
+        /// Configuration file (TOML).
+        config: PathBuf,
+        /// The tablet to start from: a packing CSV (id,x,y,z,r,material) on z ≥ 0.
+        #[arg(long)]
+        from: Option<PathBuf>,
         #[command(flatten)]
         run: RunArgs,
     },
@@ -127,7 +138,6 @@ fn default_output(name: &str) -> PathBuf {
 }
 
 fn print_summary(s: &RunSummary, dir: &Path) {
-    let c = &s.compaction;
     println!("tablet {:?}: {} spheres", s.name, s.packing.particles);
     println!(
         "  loose packing: fill height {:.3} mm, solid fraction {:.3} (bulk), {:.3} (fill)",
@@ -135,25 +145,45 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         s.packing.solid_fraction,
         s.packing.fill_solid_fraction
     );
-    println!(
-        "  peak pressure {:.1} MPa (target {:.1})",
-        c.peak_pressure_mpa, c.target_pressure_mpa
-    );
-    for (label, p) in [
-        ("at peak", &c.at_peak),
-        ("after unloading", &c.after_unloading),
-        ("after ejection", &c.after_ejection),
-    ] {
+    if let Some(c) = &s.compaction {
         println!(
-            "  porosity {label:>16}: {:5.1}% (core {:5.1}%), H {:.3} mm, R {:.3} mm [{}]",
-            100.0 * p.porosity,
-            100.0 * p.core_porosity,
-            p.height_m * 1e3,
-            p.radius_m * 1e3,
-            p.volume
+            "  peak pressure {:.1} MPa (target {:.1})",
+            c.peak_pressure_mpa, c.target_pressure_mpa
         );
+        for (label, p) in [
+            ("at peak", &c.at_peak),
+            ("after unloading", &c.after_unloading),
+            ("after ejection", &c.after_ejection),
+        ] {
+            println!(
+                "  porosity {label:>16}: {:5.1}% (core {:5.1}%), H {:.3} mm, R {:.3} mm [{}]",
+                100.0 * p.porosity,
+                100.0 * p.core_porosity,
+                p.height_m * 1e3,
+                p.radius_m * 1e3,
+                p.volume
+            );
+        }
+        println!("  engine: {}", c.device);
     }
-    println!("  engine: {}", c.device);
+    if let Some(w) = &s.swelling {
+        println!(
+            "  disintegration: H0 {:.3} mm, largest swelling ΔH/H0 = {:.3} at t = {:.2} s \
+             (T* = {:.3}); break-up {}; {} ({} wetted at t = {:.2} s)",
+            w.initial_height_m * 1e3,
+            w.max_swelling,
+            w.time_to_max_swelling_s,
+            w.t_star_at_max_swelling,
+            w.breakup_time_s
+                .map_or("not reached".to_string(), |t| format!("at t = {t:.2} s")),
+            w.end_reason,
+            w.final_wetted,
+            w.process_time_s
+        );
+        if s.compaction.is_none() {
+            println!("  engine: {}", w.device);
+        }
+    }
     println!("  outputs in {}", dir.display());
 }
 
@@ -208,8 +238,29 @@ fn execute(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Command::Run { config, run } => run_command(config.as_deref(), run),
-        Command::Compact { config, run } => run_command(Some(&config), run),
+        Command::Run { config, run } => run_command(config.as_deref(), run, Stages::Whole),
+        Command::Compact { config, run } => run_command(Some(&config), run, Stages::Compaction),
+        Command::Swell {
+            config,
+            from,
+            mut run,
+        } => {
+            let stages = match from {
+                Some(f) => {
+                    if run.packing.is_some() {
+                        return Err(Error::invalid(
+                            "--packing",
+                            "set",
+                            "swell takes its tablet from --from; leave --packing out",
+                        ));
+                    }
+                    run.packing = Some(f);
+                    Stages::SwellOnly
+                }
+                None => Stages::Whole,
+            };
+            run_command(Some(&config), run, stages)
+        }
         Command::Pack {
             config,
             output,
@@ -239,7 +290,7 @@ fn execute(cli: Cli) -> Result<()> {
     }
 }
 
-fn run_command(config: Option<&Path>, run: RunArgs) -> Result<()> {
+fn run_command(config: Option<&Path>, run: RunArgs, stages: Stages) -> Result<()> {
     threads(run.common.threads)?;
     let setup = load(config, run.common.seed)?;
     let output = run
@@ -251,6 +302,7 @@ fn run_command(config: Option<&Path>, run: RunArgs) -> Result<()> {
         progress: !run.common.quiet,
         packing_file: run.packing,
         backend: run.common.backend,
+        stages,
     };
     let summary = run_compaction(&setup, &opts)?;
     print_summary(&summary, &output);

@@ -213,3 +213,53 @@ fn backend_flag_selects_the_engine_and_refuses_unknown_names() {
     assert!(summary.contains("\"backend\": \"cpu\""), "{summary}");
     assert!(String::from_utf8_lossy(&o.stdout).contains("engine: CPU"));
 }
+
+#[test]
+fn swelling_commands_need_a_front_and_a_readable_tablet() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, GOOD).unwrap();
+    let out = dir.path().join("out");
+    let run = |args: &[&str]| {
+        let o = Command::new(BIN)
+            .args(args)
+            .arg(&cfg)
+            .arg("--output")
+            .arg(&out)
+            .arg("--quiet")
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    // The run name "t" is not a Table 6 formulation and no front is given.
+    let (code, err) = run(&["run"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("swelling.front is unset"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    std::fs::write(
+        &cfg,
+        format!("{GOOD}[swelling]\nfront = {{ preset = \"ph101_eps22\" }}\n"),
+    )
+    .unwrap();
+    let (code, err) = run(&["swell", "--from", "/nonexistent/tablet.csv"]);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("cannot read packing /nonexistent/tablet.csv"),
+        "{err}"
+    );
+    std::fs::write(
+        &cfg,
+        format!("{GOOD}[swelling]\nfront = {{ preset = \"ph101_eps99\" }}\n"),
+    )
+    .unwrap();
+    let (code, err) = run(&["swell", "--from", "/nonexistent/tablet.csv"]);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("swelling.front.preset = \"ph101_eps99\""),
+        "{err}"
+    );
+    assert!(!out.exists(), "bad input leaves no output");
+}

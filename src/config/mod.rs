@@ -43,6 +43,8 @@ pub struct Config {
     pub compaction: CompactionSpec,
     #[serde(default)]
     pub numerics: NumericsSpec,
+    #[serde(default)]
+    pub swelling: SwellingSpec,
 }
 
 fn default_name() -> String {
@@ -312,6 +314,82 @@ impl Default for NumericsSpec {
     }
 }
 
+/// The liquid front: a Table 6 preset or the power law's coefficients.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct FrontSpec {
+    /// A Table 6 formulation name (`ph101_eps10`, …, `ph101_ccs8`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
+    /// y = a·t^b: a in mm/s^b.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub a_mm: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub b: Option<f64>,
+}
+
+/// Disintegration after ejection (SPEC §9). Times are process times (the swelling clock,
+/// unscaled); the simulation runs them `numerics.time_scaling` times faster.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SwellingSpec {
+    /// Whether `tabletdem run` goes on from the ejected tablet to disintegration.
+    pub enabled: bool,
+    /// Front law; unset: the Table 6 front of the run's `name`, if it is one.
+    pub front: FrontSpec,
+    /// Simulated time step of the swelling stage (s); unset: `numerics.dt_s`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt_s: Option<f64>,
+    /// Mass scaling of the swelling stage; unset: `numerics.mass_scaling`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mass_scaling: Option<f64>,
+    /// Update interval Δtu of the swelling model (process s; the article: 0.1 s).
+    pub update_interval_s: f64,
+    /// Output interval (process s), a multiple of the update interval.
+    pub output_interval_s: f64,
+    /// Stop at this process time (s) at the latest.
+    pub end_time_s: f64,
+    pub water_density_kg_per_m3: f64,
+    /// Break-up: the first output at which the largest contact cluster holds less than this
+    /// fraction of the tablet's mass.
+    pub breakup_cluster_fraction: f64,
+}
+
+impl Default for SwellingSpec {
+    fn default() -> Self {
+        SwellingSpec {
+            enabled: true,
+            front: FrontSpec::default(),
+            dt_s: None,
+            mass_scaling: None,
+            update_interval_s: 0.1,
+            output_interval_s: 0.1,
+            end_time_s: 60.0,
+            water_density_kg_per_m3: 1000.0,
+            breakup_cluster_fraction: 0.5,
+        }
+    }
+}
+
+/// The swelling stage's settings, resolved.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SwellingSetup {
+    pub front: crate::physics::front::PowerLawFront,
+    pub dt_s: f64,
+    pub mass_scaling: f64,
+    pub time_scaling: f64,
+    /// Simulated steps per swelling update.
+    pub steps_per_update: u64,
+    /// Updates per output.
+    pub updates_per_output: u64,
+    pub update_interval_s: f64,
+    pub end_time_s: f64,
+    pub water_density_kg_per_m3: f64,
+    pub breakup_cluster_fraction: f64,
+    /// Critical step of the swelling stage (dry masses × its mass scaling).
+    pub tc_s: f64,
+}
+
 /// A material with every property resolved, in SI units.
 #[derive(Debug, Clone, Serialize)]
 pub struct Material {
@@ -346,6 +424,19 @@ pub struct Setup {
     /// Critical time step for the smallest sphere that can be drawn (s).
     pub tc_s: f64,
     pub dt_check: StepCheck,
+    /// The swelling stage, or why there is none: `[swelling]` disabled, or no front given
+    /// for a run whose name is not a Table 6 formulation (an error only for the commands
+    /// that swell).
+    pub swelling: std::result::Result<SwellingSetup, String>,
+}
+
+impl Setup {
+    /// The swelling stage, or the error that says why it cannot run.
+    pub fn swelling(&self) -> Result<&SwellingSetup> {
+        self.swelling
+            .as_ref()
+            .map_err(|why| Error::invalid("swelling", "not runnable", why.clone()))
+    }
 }
 
 impl Config {
@@ -520,6 +611,8 @@ impl Config {
                 ),
             ));
         }
+        let m_dry_min = m_min / n.mass_scaling;
+        let swelling = self.validate_swelling(m_dry_min, pairs.max_stiffness())?;
         Ok(Setup {
             config: self.clone(),
             materials,
@@ -527,7 +620,123 @@ impl Config {
             pairs,
             tc_s: tc,
             dt_check,
+            swelling,
         })
+    }
+
+    fn validate_swelling(
+        &self,
+        m_dry_min: f64,
+        k_max: f64,
+    ) -> Result<std::result::Result<SwellingSetup, String>> {
+        let sw = &self.swelling;
+        if !sw.enabled {
+            return Ok(Err("swelling.enabled = false in the configuration".into()));
+        }
+        use crate::physics::front::{table6, PowerLawFront, TABLE6};
+        let presets = TABLE6.map(|(n, _)| n).join(", ");
+        let front = match (&sw.front.preset, sw.front.a_mm, sw.front.b) {
+            (Some(p), None, None) => table6(p).ok_or_else(|| {
+                Error::invalid(
+                    "swelling.front.preset",
+                    format!("{p:?}"),
+                    format!("must be a Table 6 formulation: {presets}"),
+                )
+            })?,
+            (None, Some(a), Some(b)) => {
+                positive("swelling.front.a_mm", a)?;
+                positive("swelling.front.b", b)?;
+                PowerLawFront { a_mm: a, b }
+            }
+            (None, None, None) => match table6(&self.name) {
+                Some(f) => f,
+                None => {
+                    return Ok(Err(format!(
+                        "swelling.front is unset and the run name {:?} is not a Table 6 \
+                         formulation: give swelling.front.preset (one of {presets}) or \
+                         swelling.front.a_mm and .b",
+                        self.name
+                    )))
+                }
+            },
+            _ => {
+                return Err(Error::invalid(
+                    "swelling.front",
+                    format!("{:?}", sw.front),
+                    "give either preset, or both a_mm and b",
+                ))
+            }
+        };
+        let n = &self.numerics;
+        let dt = sw.dt_s.unwrap_or(n.dt_s);
+        let mass_scaling = sw.mass_scaling.unwrap_or(n.mass_scaling);
+        positive("swelling.dt_s", dt)?;
+        positive("swelling.mass_scaling", mass_scaling)?;
+        positive("swelling.update_interval_s", sw.update_interval_s)?;
+        positive("swelling.end_time_s", sw.end_time_s)?;
+        positive(
+            "swelling.water_density_kg_per_m3",
+            sw.water_density_kg_per_m3,
+        )?;
+        in_range_open(
+            "swelling.breakup_cluster_fraction",
+            sw.breakup_cluster_fraction,
+            0.0,
+            1.0,
+        )?;
+        let tc = critical_time_step(m_dry_min * mass_scaling, k_max);
+        if let StepCheck::Refuse { fraction } = check_time_step(dt, tc) {
+            return Err(Error::invalid(
+                "swelling.dt_s",
+                dt,
+                format!(
+                    "is {fraction:.2}·tc, above the stable {DT_REFUSE_FRACTION}·tc of the \
+                     swelling stage (tc = {tc:.3e} s with mass scaling {mass_scaling}): use \
+                     dt_s ≤ {:.3e}, or swelling.mass_scaling ≥ {:.3e}; numerics.time_scaling \
+                     (now {}) shortens the simulated time instead",
+                    DT_WARN_FRACTION * tc,
+                    mass_scaling * mass_scaling_for(dt, tc, DT_WARN_FRACTION),
+                    n.time_scaling
+                ),
+            ));
+        }
+        let sim_update = sw.update_interval_s / n.time_scaling;
+        let steps_per_update = (sim_update / dt).round() as u64;
+        if steps_per_update < 1 {
+            return Err(Error::invalid(
+                "swelling.update_interval_s",
+                sw.update_interval_s,
+                format!(
+                    "is shorter than one step: at least swelling dt × numerics.time_scaling = {:e} s",
+                    dt * n.time_scaling
+                ),
+            ));
+        }
+        let ratio = sw.output_interval_s / sw.update_interval_s;
+        let updates_per_output = ratio.round() as u64;
+        if updates_per_output < 1 || (ratio - updates_per_output as f64).abs() > 1e-6 * ratio {
+            return Err(Error::invalid(
+                "swelling.output_interval_s",
+                sw.output_interval_s,
+                format!(
+                    "must be a whole multiple of swelling.update_interval_s = {}",
+                    sw.update_interval_s
+                ),
+            ));
+        }
+        Ok(Ok(SwellingSetup {
+            front,
+            dt_s: dt,
+            mass_scaling,
+            time_scaling: n.time_scaling,
+            steps_per_update,
+            updates_per_output,
+            update_interval_s: steps_per_update as f64 * dt * n.time_scaling,
+            end_time_s: sw.end_time_s,
+            water_density_kg_per_m3: sw.water_density_kg_per_m3,
+            breakup_cluster_fraction: sw.breakup_cluster_fraction,
+            tc_s: tc,
+        }))
     }
 
     fn material_spec(&self, name: &str, field: &str) -> Result<MaterialSpec> {

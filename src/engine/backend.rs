@@ -192,6 +192,37 @@ impl<'d> Engine<'d> {
         Ok(())
     }
 
+    /// One update of the swell stage, then a neighbour rebuild (contacts are refreshed
+    /// after every update, SPEC §9).
+    pub fn swell(&mut self, step: &cpu::SwellStep<'_>) -> Result<()> {
+        match &mut self.gpu {
+            Some((gpu, g)) => {
+                g.swell(gpu, step)?;
+                self.synced = false;
+            }
+            None => {
+                cpu::swell(
+                    &mut self.sim.particles,
+                    &self.sim.neighbours,
+                    &self.sim.walls,
+                    step,
+                );
+                self.sim.rebuild();
+            }
+        }
+        Ok(())
+    }
+
+    /// Prepares the engine for particles that grow up to `radius_m` (the GPU's cell grid
+    /// is sized once for them; the CPU sizes its cells at every rebuild).
+    pub fn set_max_radius(&mut self, radius_m: f64, skin_m: f64) -> Result<()> {
+        self.sync()?;
+        if let Some((gpu, g)) = &mut self.gpu {
+            g.set_max_radius(gpu, radius_m, skin_m, &self.sim.particles.pos);
+        }
+        Ok(())
+    }
+
     /// The final state.
     pub fn into_simulation(mut self) -> Result<Simulation> {
         self.sync()?;

@@ -31,6 +31,8 @@ pub struct Particles {
     /// True (unscaled) moment of inertia (kg·m²).
     pub inertia: Vec<f64>,
     pub material: Vec<u32>,
+    /// Whether the liquid front has reached the particle (permanent; SPEC §9).
+    pub wetted: Vec<bool>,
 }
 
 impl Particles {
@@ -56,6 +58,7 @@ impl Particles {
         self.mass.push(mass);
         self.inertia.push(0.4 * mass * radius_m * radius_m);
         self.material.push(material);
+        self.wetted.push(false);
     }
 
     /// Total sphere volume, overlaps not removed (m³).

@@ -3,7 +3,9 @@
 
 pub mod contact;
 pub mod friction;
+pub mod front;
 pub mod geometry;
 pub mod luding;
 pub mod params;
+pub mod swelling;
 pub mod timestep;

@@ -107,8 +107,9 @@ pub const VOLUME_DEFINITIONS: [&str; 3] = [
     "2 = cylinder of the 99th-percentile radius up to the measured top surface (die removed)",
 ];
 
-/// Radius and height of the volume of a definition (see [`VOLUME_DEFINITIONS`]).
-fn stage_volume(sim: &Simulation, die_radius_m: f64, definition: usize) -> (f64, f64) {
+/// Radius and height of the volume of a definition (see [`VOLUME_DEFINITIONS`]); with
+/// definition 2, the measured dimensions of a tablet out of the die.
+pub fn stage_volume(sim: &Simulation, die_radius_m: f64, definition: usize) -> (f64, f64) {
     let p = &sim.particles;
     let base = sim.walls[LOWER_PUNCH].position_m;
     let mean_d = 2.0 * p.radius.iter().sum::<f64>() / p.len().max(1) as f64;

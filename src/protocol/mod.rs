@@ -2,6 +2,7 @@
 //! ejection, and the whole-run driver that writes the outputs.
 
 pub mod compaction;
+pub mod disintegration;
 pub mod packing;
 pub mod progress;
 pub mod run;

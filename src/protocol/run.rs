@@ -10,12 +10,17 @@ use serde::Serialize;
 
 use crate::config::{Material, Setup};
 use crate::engine::state::Particles;
+use crate::engine::state::{die_walls, DIE_WALL};
+use crate::engine::Simulation;
 use crate::engine::{Backend, Device};
 use crate::error::{Error, Result};
 use crate::io::packing::{read_packing, write_packing};
 use crate::io::{check_output_dir, prepare_output_dir, write_atomic, write_json};
 use crate::physics::timestep::StepCheck;
-use crate::protocol::compaction::{compact, CompactionSummary, VOLUME_DEFINITIONS};
+use crate::protocol::compaction::{
+    compact, CompactionOutcome, CompactionSummary, VOLUME_DEFINITIONS,
+};
+use crate::protocol::disintegration::{disintegrate, SwellOutcome, SwellSummary};
 use crate::protocol::packing::{
     from_packed, generate_packing, measure_packing, to_packed, PackingReport,
 };
@@ -30,6 +35,20 @@ pub struct RunOptions {
     pub packing_file: Option<PathBuf>,
     /// The engine to run on.
     pub backend: Backend,
+    /// What to run.
+    pub stages: Stages,
+}
+
+/// The stages a command runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stages {
+    /// Packing, compaction, ejection (`tabletdem compact`).
+    Compaction,
+    /// Then disintegration, unless `swelling.enabled = false` (`tabletdem run`).
+    Whole,
+    /// Disintegration of the packing named by `--packing`/`--from` as an ejected tablet
+    /// (`tabletdem swell --from`).
+    SwellOnly,
 }
 
 /// `summary.json` of a run.
@@ -43,7 +62,10 @@ pub struct RunSummary {
     pub critical_time_step_s: f64,
     pub dt_over_tc: f64,
     pub packing: PackingReport,
-    pub compaction: CompactionSummary,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub compaction: Option<CompactionSummary>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub swelling: Option<SwellSummary>,
 }
 
 /// The packing named by `file` or the config's `packing.file`, read and checked; `None`
@@ -73,12 +95,27 @@ pub fn dt_warning(setup: &Setup) -> Option<String> {
     }
 }
 
-/// Packing → compaction → ejection, writing `packing.csv`, `compaction.csv`,
-/// `summary.json` and `config.toml` into `opts.output`.
+/// Packing → compaction → ejection (→ disintegration), writing `packing.csv`,
+/// `compaction.csv`, `swelling.csv`, `summary.json` and `config.toml` into `opts.output`.
 pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     // Read every input (and make the packing) before creating the output directory.
     check_output_dir(&opts.output, opts.force)?;
+    let swell = match opts.stages {
+        Stages::Compaction => false,
+        Stages::Whole => setup.config.swelling.enabled,
+        Stages::SwellOnly => true,
+    };
+    if swell {
+        setup.swelling()?;
+    }
     let named = named_packing(setup, opts.packing_file.as_deref())?;
+    if opts.stages == Stages::SwellOnly && named.is_none() {
+        return Err(Error::invalid(
+            "--from",
+            "unset",
+            "tabletdem swell --from needs a packing file (an ejected tablet)",
+        ));
+    }
     let device = Device::open(opts.backend)?;
     if opts.progress {
         eprintln!("engine: {}", device.describe());
@@ -92,7 +129,54 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         &opts.output.join("packing.csv"),
         &to_packed(&packing, setup),
     )?;
-    let outcome = compact(setup, packing, &device, opts.progress)?;
+    let cfg = &setup.config;
+    let (compaction, tablet) = if opts.stages == Stages::SwellOnly {
+        (None, ejected_from_packing(setup, packing))
+    } else {
+        let outcome = compact(setup, packing, &device, opts.progress)?;
+        write_compaction_series(setup, &outcome, &opts.output)?;
+        (Some(outcome.summary), outcome.sim)
+    };
+    let swelling = if swell {
+        let out = disintegrate(setup, tablet, &device, opts.progress)?;
+        write_swelling_series(setup, &out, &opts.output)?;
+        Some(out.summary)
+    } else {
+        None
+    };
+    let toml = toml::to_string(cfg).map_err(|e| Error::Run(e.to_string()))?;
+    write_atomic(&opts.output.join("config.toml"), toml.as_bytes())?;
+    let summary = RunSummary {
+        name: cfg.name.clone(),
+        tabletdem_version: env!("CARGO_PKG_VERSION"),
+        backend: device.kind(),
+        materials: setup.materials.clone(),
+        counts: setup.counts.clone(),
+        critical_time_step_s: setup.tc_s,
+        dt_over_tc: cfg.numerics.dt_s / setup.tc_s,
+        packing: packing_report,
+        compaction,
+        swelling,
+    };
+    write_json(&opts.output.join("summary.json"), &summary)?;
+    Ok(summary)
+}
+
+/// A packing file taken as an ejected tablet: on the lower punch at z = 0, die and upper
+/// punch removed, no contact history.
+fn ejected_from_packing(setup: &Setup, particles: Particles) -> Simulation {
+    let r_min = particles
+        .radius
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let mut walls = die_walls(setup.config.die.radius_m, 1.0);
+    walls[DIE_WALL].enabled = false;
+    let params = crate::protocol::sim_params(setup, r_min);
+    Simulation::new(particles, walls, setup.pairs.clone(), params)
+}
+
+fn write_compaction_series(setup: &Setup, outcome: &CompactionOutcome, dir: &Path) -> Result<()> {
     let cfg = &setup.config;
     let mut header = vec![
         format!(
@@ -115,22 +199,27 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
             .iter()
             .map(|d| format!("volume_definition {d}")),
     );
-    outcome
-        .series
-        .write(&opts.output.join("compaction.csv"), &header)?;
-    let toml = toml::to_string(cfg).map_err(|e| Error::Run(e.to_string()))?;
-    write_atomic(&opts.output.join("config.toml"), toml.as_bytes())?;
-    let summary = RunSummary {
-        name: cfg.name.clone(),
-        tabletdem_version: env!("CARGO_PKG_VERSION"),
-        backend: device.kind(),
-        materials: setup.materials.clone(),
-        counts: setup.counts.clone(),
-        critical_time_step_s: setup.tc_s,
-        dt_over_tc: cfg.numerics.dt_s / setup.tc_s,
-        packing: packing_report,
-        compaction: outcome.summary,
-    };
-    write_json(&opts.output.join("summary.json"), &summary)?;
-    Ok(summary)
+    outcome.series.write(&dir.join("compaction.csv"), &header)
+}
+
+fn write_swelling_series(setup: &Setup, out: &SwellOutcome, dir: &Path) -> Result<()> {
+    let s = &out.summary;
+    let header = vec![
+        format!(
+            "tabletdem {} disintegration of {:?}",
+            env!("CARGO_PKG_VERSION"),
+            setup.config.name
+        ),
+        format!(
+            "dt_s = {:e}, mass_scaling = {}, time_scaling = {} (t_s is process time = \
+             time_scaling × t_sim_s), update interval {} s, front y = {}·t^{} mm",
+            s.dt_s, s.mass_scaling, s.time_scaling, s.update_interval_s, s.front_a_mm, s.front_b
+        ),
+        format!(
+            "H0 = {:e} m, T* = t·D/H0² with D = {:e} m²/s; wetted_porosity is NaN while the \
+             wetted slab is thinner than one voxel",
+            s.initial_height_m, s.t_star_diffusion_m2_per_s
+        ),
+    ];
+    out.series.write(&dir.join("swelling.csv"), &header)
 }

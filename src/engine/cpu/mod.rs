@@ -7,6 +7,7 @@ pub mod forces;
 pub mod integrate;
 pub mod neighbours;
 pub mod reduce;
+pub mod swell;
 
 pub use bin::{bin, CellGrid};
 pub use control::control;
@@ -14,3 +15,4 @@ pub use forces::forces;
 pub use integrate::integrate;
 pub use neighbours::neighbours;
 pub use reduce::{diagnostics, max_displacement, reduce, Diagnostics, WallTotals};
+pub use swell::{swell, SwellStep};

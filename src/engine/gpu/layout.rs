@@ -311,6 +311,29 @@ pub struct GpuControl {
     pub pressure: f32,
 }
 
+/// Mirrors `SwellParams` in swell.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuSwellParams {
+    pub front_z: f32,
+    pub interval: f32,
+    pub water_density: f32,
+    pub n_particles: u32,
+    pub contact_point: u32,
+    pub one: f32,
+    pub _pad: [u32; 2],
+}
+
+/// Mirrors `SwellMaterial` in swell.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuSwellMaterial {
+    pub density: f32,
+    pub q_max: f32,
+    pub diffusion: f32,
+    pub _pad: f32,
+}
+
 /// Size and field offsets of a Rust mirror, named as in WGSL.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RustLayout {
@@ -414,6 +437,17 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
             "control",
             layout!(GpuReduction, "Reduction", [wall => "wall", die_radial => "die_radial",
                 max_displacement => "max_displacement"]),
+        ),
+        (
+            "swell_rate",
+            layout!(GpuSwellParams, "SwellParams", [front_z => "front_z",
+                interval => "interval", water_density => "water_density",
+                n_particles => "n_particles", contact_point => "contact_point", one => "one"]),
+        ),
+        (
+            "swell_rate",
+            layout!(GpuSwellMaterial, "SwellMaterial", [density => "density",
+                q_max => "q_max", diffusion => "diffusion", _pad => "_pad"]),
         ),
         (
             "ds_advance",

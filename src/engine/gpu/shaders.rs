@@ -23,6 +23,8 @@ pub const FORCES: &str = include_str!("../../../shaders/forces.wgsl");
 pub const INTEGRATE: &str = include_str!("../../../shaders/integrate.wgsl");
 /// Stage 5: reduce (two entry points, `reduce_partials` and `reduce_final`).
 pub const REDUCE: &str = include_str!("../../../shaders/reduce.wgsl");
+/// Stage 6: swell (entry points `swell_rate`, `swell_apply`).
+pub const SWELL: &str = include_str!("../../../shaders/swell.wgsl");
 /// Control stage: punch force control, rebuild criterion, indirect arguments.
 pub const CONTROL: &str = include_str!("../../../shaders/control.wgsl");
 /// Diagnostic kernel: the normal law over a table of cases.
@@ -98,6 +100,14 @@ pub const MODULES: &[ModuleSource] = &[
     ModuleSource {
         name: "control",
         parts: &[TYPES, CONTROL],
+    },
+    ModuleSource {
+        name: "swell_rate",
+        parts: &[TYPES, DS, LUDING, CONTACT, SWELL],
+    },
+    ModuleSource {
+        name: "swell_apply",
+        parts: &[TYPES, DS, LUDING, CONTACT, SWELL],
     },
     ModuleSource {
         name: "law_table",

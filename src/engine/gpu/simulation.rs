@@ -11,7 +11,7 @@ use super::device::Gpu;
 use super::kernels::{read_buffer, storage, uniform, Kernel};
 use super::layout::{
     GpuControl, GpuControlParams, GpuEntry, GpuGrid, GpuListParams, GpuPairParams, GpuReduction,
-    GpuScanParams, GpuStepParams, GpuWall,
+    GpuScanParams, GpuStepParams, GpuSwellMaterial, GpuSwellParams, GpuWall,
 };
 use crate::config::SpeedProfile;
 use crate::engine::control::{
@@ -130,6 +130,8 @@ struct Kernels {
     reduce_partials: Kernel,
     reduce_final: Kernel,
     control: Kernel,
+    swell_rate: Kernel,
+    swell_apply: Kernel,
 }
 
 impl Kernels {
@@ -150,6 +152,8 @@ impl Kernels {
             reduce_partials: Kernel::new(gpu, "reduce_partials")?,
             reduce_final: Kernel::new(gpu, "reduce_final")?,
             control: Kernel::new(gpu, "control")?,
+            swell_rate: Kernel::new(gpu, "swell_rate")?,
+            swell_apply: Kernel::new(gpu, "swell_apply")?,
         })
     }
 }
@@ -191,6 +195,7 @@ struct Buffers {
     reduction: wgpu::Buffer,
     ctrl: wgpu::Buffer,
     args: wgpu::Buffer,
+    dry: wgpu::Buffer,
 }
 
 /// Bind groups of every dispatch (an automatic pipeline layout fits only its own pipeline).
@@ -233,6 +238,17 @@ pub struct GpuSimulation {
     base_steps: u64,
     base_builds: u64,
     dt_s: f64,
+    /// Buffers of the swell stage, made at its first use.
+    swelling: Option<SwellBuffers>,
+}
+
+/// Buffers and bind groups of the swell stage.
+struct SwellBuffers {
+    params: wgpu::Buffer,
+    rate: wgpu::BindGroup,
+    apply: wgpu::BindGroup,
+    /// The list buffers the bind groups were made with (they change when the list grows).
+    entries_size: u64,
 }
 
 fn indirect_storage(gpu: &Gpu, label: &str, data: &[u32]) -> wgpu::Buffer {
@@ -446,6 +462,13 @@ impl GpuSimulation {
             reduction: storage(gpu, "reduction", &[GpuReduction::default()]),
             ctrl: storage(gpu, "control", &[control_state]),
             args: indirect_storage(gpu, "indirect args", &[0u32; 3 * arg::SLOTS]),
+            dry: storage(
+                gpu,
+                "dry radius, wetted",
+                &(0..n)
+                    .map(|i| [p.radius_dry[i] as f32, p.wetted[i] as u32 as f32])
+                    .collect::<Vec<[f32; 2]>>(),
+            ),
         };
         let kernels = Kernels::new(gpu)?;
         let binds = make_binds(gpu, &kernels, &b);
@@ -464,6 +487,7 @@ impl GpuSimulation {
             base_steps: sim.steps,
             base_builds: sim.neighbours.builds,
             dt_s: sim.params.dt_s,
+            swelling: None,
         };
         sim_gpu.write_args(gpu);
         Ok(sim_gpu)
@@ -477,6 +501,11 @@ impl GpuSimulation {
     /// Whether there are none (never: upload refuses an empty state).
     pub fn is_empty(&self) -> bool {
         self.n == 0
+    }
+
+    /// Neighbour-list builds on the device so far (as of the last read-back).
+    pub fn builds(&self) -> u64 {
+        self.control.builds as u64
     }
 
     /// Entries the neighbour-list buffers hold now.
@@ -818,6 +847,100 @@ impl GpuSimulation {
         Ok(())
     }
 
+    /// Makes the cell grid fit particles of radius up to `radius_m` (swelling grows them);
+    /// `pos` are the current positions.
+    pub fn set_max_radius(&mut self, gpu: &Gpu, radius_m: f64, skin_m: f64, pos: &[DVec3]) {
+        self.interaction_range_m = self.interaction_range_m.max(2.0 * radius_m + skin_m);
+        self.refit_grid(gpu, pos);
+    }
+
+    /// One update of the swell stage (shaders/swell.wgsl), then a rebuild of the
+    /// neighbour list with the new radii.
+    pub fn swell(&mut self, gpu: &Gpu, step: &crate::engine::cpu::SwellStep<'_>) -> Result<()> {
+        if self
+            .swelling
+            .as_ref()
+            .is_none_or(|s| s.entries_size != self.b.entries.size())
+        {
+            let mats: Vec<GpuSwellMaterial> = step
+                .materials
+                .iter()
+                .map(|m| GpuSwellMaterial {
+                    density: m.solid_density_kg_per_m3 as f32,
+                    q_max: m.q_max as f32,
+                    diffusion: m.diffusion_m2_per_s as f32,
+                    _pad: 0.0,
+                })
+                .collect();
+            let params = uniform(gpu, "swell params", &GpuSwellParams::default());
+            let materials = storage(gpu, "swell materials", &mats);
+            let growth = zeroed(gpu, "growth", self.n as usize, 4);
+            let b = &self.b;
+            let at = |k: &Kernel| {
+                k.bind_at(
+                    gpu,
+                    &[
+                        (0, &params),
+                        (1, &b.pos_hi),
+                        (2, &b.pos_lo),
+                        (5, &b.info),
+                        (6, &b.offsets),
+                        (7, &b.entries),
+                        (8, &b.walls),
+                        (9, &materials),
+                        (10, &b.dry),
+                        (11, &growth),
+                    ],
+                )
+            };
+            let rate = at(&self.kernels.swell_rate);
+            let apply = self.kernels.swell_apply.bind_at(
+                gpu,
+                &[
+                    (0, &params),
+                    (1, &b.pos_hi),
+                    (3, &b.vel),
+                    (4, &b.omega),
+                    (11, &growth),
+                ],
+            );
+            self.swelling = Some(SwellBuffers {
+                params,
+                rate,
+                apply,
+                entries_size: b.entries.size(),
+            });
+        }
+        let sw = self.swelling.as_ref().expect("made above");
+        let params = GpuSwellParams {
+            front_z: step.front_z_m as f32,
+            interval: step.interval_s as f32,
+            water_density: step.water_density_kg_per_m3 as f32,
+            n_particles: self.n,
+            contact_point: match step.contact_point {
+                crate::physics::geometry::ContactPoint::Radical => 0,
+                crate::physics::geometry::ContactPoint::Midpoint => 1,
+            },
+            one: 1.0,
+            _pad: [0; 2],
+        };
+        gpu.queue
+            .write_buffer(&sw.params, 0, bytemuck::bytes_of(&params));
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("swell"),
+            });
+        self.kernels
+            .swell_rate
+            .dispatch(gpu, &mut encoder, &sw.rate, self.n)?;
+        self.kernels
+            .swell_apply
+            .dispatch(gpu, &mut encoder, &sw.apply, self.n)?;
+        gpu.queue.submit([encoder.finish()]);
+        self.rebuild(gpu)
+    }
+
     /// Re-fits the cell grid to `pos` (the current positions); takes effect at the next
     /// rebuild. Particles outside the grid stay correct (clamped), only slower.
     pub fn refit_grid(&mut self, gpu: &Gpu, pos: &[DVec3]) {
@@ -1015,10 +1138,15 @@ impl GpuSimulation {
         let vel: Vec<[f32; 4]> = read_buffer(gpu, &self.b.vel)?;
         let omega: Vec<[f32; 4]> = read_buffer(gpu, &self.b.omega)?;
         let p = &mut sim.particles;
+        let dry: Vec<[f32; 2]> = read_buffer(gpu, &self.b.dry)?;
         for i in 0..n {
             p.pos[i] = ds_vec(&hi[i], &lo[i]);
             p.vel[i] = dvec(&vel[i]);
             p.omega[i] = dvec(&omega[i]);
+            p.radius[i] = hi[i][3] as f64;
+            p.mass[i] = vel[i][3] as f64;
+            p.inertia[i] = omega[i][3] as f64;
+            p.wetted[i] = dry[i][1] != 0.0;
         }
         sim.neighbours = self.read_list(gpu)?;
         let wall_hist: Vec<GpuEntry> = read_buffer(gpu, &self.b.wall_hist)?;

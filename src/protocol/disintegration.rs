@@ -1,0 +1,365 @@
+//! Swelling-driven disintegration (SPEC §9): from the ejected tablet on its lower punch, the
+//! liquid front moves down from the initial top surface, every particle it has passed swells
+//! by the single-particle model at each update interval, and the tablet expands, erodes and
+//! breaks up. Runs on either engine; times in the outputs are process times (the swelling
+//! clock), the simulation running them `time_scaling` times faster.
+
+use glam::DVec2;
+use serde::Serialize;
+
+use crate::analysis::clusters::contact_clusters;
+use crate::analysis::porosity::{voxel_porosity, Region};
+use crate::config::{Setup, SwellingSetup};
+use crate::engine::control::ControlState;
+use crate::engine::cpu::SwellStep;
+use crate::engine::state::{DIE_WALL, LOWER_PUNCH, UPPER_PUNCH};
+use crate::engine::{Device, Engine, Simulation};
+use crate::error::{Error, Result};
+use crate::io::series::Series;
+use crate::physics::front::FrontModel;
+use crate::physics::geometry::equivalent_radius;
+use crate::physics::luding::luding_normal_force;
+use crate::physics::swelling::{max_radius, uptake, SwellingMaterial};
+use crate::protocol::compaction::stage_volume;
+use crate::protocol::progress::Progress;
+
+/// Columns of the swelling time series.
+pub const SWELL_COLUMNS: [&str; 16] = [
+    "t_s",
+    "t_sim_s",
+    "t_star",
+    "front_depth_m",
+    "height_m",
+    "swelling",
+    "normalised_swelling",
+    "wetted",
+    "mean_q",
+    "porosity",
+    "wetted_porosity",
+    "mean_normal_force_n",
+    "max_normal_force_n",
+    "eroded_fraction",
+    "clusters",
+    "radius_m",
+];
+
+/// A wetted particle counts as fully swollen within this fraction of Qmax (SPEC §9).
+pub const FULLY_SWOLLEN: f64 = 0.01;
+
+/// Summary of a disintegration run.
+#[derive(Debug, Clone, Serialize)]
+pub struct SwellSummary {
+    /// Tablet height at the start (m), from its top surface (SPEC §9).
+    pub initial_height_m: f64,
+    pub initial_radius_m: f64,
+    /// D of the main component (largest mass), which defines T* = t·D/H0².
+    pub t_star_diffusion_m2_per_s: f64,
+    pub max_swelling: f64,
+    /// Process time of the largest swelling ΔH/H0 (normalised swelling = 1), s.
+    pub time_to_max_swelling_s: f64,
+    pub t_star_at_max_swelling: f64,
+    /// First output at which the normalised swelling reaches 0.9 (process s): a measure of
+    /// speed that does not depend on where a plateau's noise puts the maximum.
+    pub time_to_90_percent_swelling_s: f64,
+    /// First output at which the largest contact cluster holds less than
+    /// `breakup_cluster_fraction` of the mass (process s); `None` if it never did.
+    pub breakup_time_s: Option<f64>,
+    pub breakup_cluster_fraction: f64,
+    pub final_wetted: usize,
+    pub final_eroded_fraction: f64,
+    pub end_reason: &'static str,
+    pub process_time_s: f64,
+    pub simulated_time_s: f64,
+    pub steps: u64,
+    pub dt_s: f64,
+    pub mass_scaling: f64,
+    pub time_scaling: f64,
+    pub update_interval_s: f64,
+    pub front_a_mm: f64,
+    pub front_b: f64,
+    pub backend: &'static str,
+    pub device: String,
+}
+
+/// Result of a disintegration run.
+pub struct SwellOutcome {
+    pub series: Series,
+    pub summary: SwellSummary,
+    pub sim: Simulation,
+}
+
+/// Contact statistics of a state: mean and largest interparticle normal force (N) over the
+/// touching pairs, from each contact's history (the law evaluated without advancing it).
+pub fn normal_force_stats(sim: &Simulation) -> (f64, f64) {
+    let p = &sim.particles;
+    let nl = &sim.neighbours;
+    let (mut sum, mut max, mut count) = (0.0, 0.0f64, 0usize);
+    if nl.offsets.len() != p.len() + 1 {
+        return (0.0, 0.0);
+    }
+    for i in 0..p.len() {
+        for e in nl.of(i) {
+            let j = e.partner as usize;
+            if j <= i {
+                continue;
+            }
+            let d = (p.pos[j] - p.pos[i]).length();
+            let overlap = p.radius[i] + p.radius[j] - d;
+            if overlap < 0.0 {
+                continue;
+            }
+            let law = &sim.pairs.pair(p.material[i], p.material[j]).luding;
+            let r_star = equivalent_radius(p.radius[i], p.radius[j]);
+            let mut h = e.history.normal;
+            let f = luding_normal_force(overlap, r_star, law, &mut h).abs();
+            sum += f;
+            max = max.max(f);
+            count += 1;
+        }
+    }
+    (if count > 0 { sum / count as f64 } else { 0.0 }, max)
+}
+
+/// Swelling properties of the setup's materials, in material order.
+pub fn swelling_materials(setup: &Setup) -> Vec<SwellingMaterial> {
+    setup
+        .materials
+        .iter()
+        .map(|m| SwellingMaterial {
+            solid_density_kg_per_m3: m.density_kg_per_m3,
+            q_max: m.q_max,
+            diffusion_m2_per_s: m.diffusion_m2_per_s,
+        })
+        .collect()
+}
+
+/// Runs the disintegration protocol on an ejected tablet (die and upper punch are removed).
+pub fn disintegrate(
+    setup: &Setup,
+    mut sim: Simulation,
+    device: &Device,
+    show_progress: bool,
+) -> Result<SwellOutcome> {
+    let sw: SwellingSetup = *setup.swelling()?;
+    let cfg = &setup.config;
+    let die_r = cfg.die.radius_m;
+    let voxel = cfg.numerics.porosity_voxel_m;
+    let water = sw.water_density_kg_per_m3;
+    let materials = swelling_materials(setup);
+    sim.walls[UPPER_PUNCH].enabled = false;
+    sim.walls[UPPER_PUNCH].velocity_m_per_s = 0.0;
+    sim.walls[DIE_WALL].enabled = false;
+    sim.params.dt_s = sw.dt_s;
+    sim.params.mass_scaling = sw.mass_scaling;
+    sim.params.drag_rate_per_s = 0.0;
+    for w in &mut sim.particles.wetted {
+        *w = false;
+    }
+    let base = sim.walls[LOWER_PUNCH].position_m;
+    let (r0_tablet, h0) = stage_volume(&sim, die_r, 2);
+    if h0 <= 0.0 {
+        return Err(Error::Run(
+            "the tablet has no measurable top surface".into(),
+        ));
+    }
+    let top0 = base + h0;
+    // T* uses D of the component with the largest mass.
+    let mut mass_of = vec![0.0; materials.len()];
+    for (m, mass) in sim.particles.material.iter().zip(&sim.particles.mass) {
+        mass_of[*m as usize] += mass;
+    }
+    let main = (0..materials.len())
+        .max_by(|&a, &b| mass_of[a].total_cmp(&mass_of[b]))
+        .unwrap_or(0);
+    let d_main = materials[main].diffusion_m2_per_s;
+    let r_limit = (0..sim.particles.len())
+        .map(|i| {
+            let m = &materials[sim.particles.material[i] as usize];
+            max_radius(sim.particles.radius_dry[i], m, water).max(sim.particles.radius[i])
+        })
+        .fold(0.0, f64::max);
+    let skin = sim.params.skin_m;
+    let contact_point = sim.params.contact_point;
+    let total_mass_dry: f64 = sim.particles.mass.iter().sum();
+    let mut engine = Engine::new(device, sim, None, ControlState::default())?;
+    engine.set_max_radius(r_limit, skin)?;
+
+    let mut series = Series::new(&SWELL_COLUMNS);
+    let interval = sw.update_interval_s;
+    let updates_total = (sw.end_time_s / interval).ceil() as u64;
+    let progress = Progress::new("disintegration", updates_total, show_progress);
+    let end_reason;
+    let mut update = 0u64;
+    loop {
+        let done = engine.advance(sw.steps_per_update)?;
+        if done != sw.steps_per_update {
+            return Err(Error::Run(format!(
+                "the engine stopped after {done} of {} steps",
+                sw.steps_per_update
+            )));
+        }
+        update += 1;
+        let t = update as f64 * interval;
+        let depth = sw.front.depth_m(t);
+        engine.swell(&SwellStep {
+            materials: &materials,
+            water_density_kg_per_m3: water,
+            front_z_m: top0 - depth,
+            interval_s: interval,
+            contact_point,
+        })?;
+        let at_end = t >= sw.end_time_s - 1e-9 * interval;
+        if !(update.is_multiple_of(sw.updates_per_output) || at_end) {
+            continue;
+        }
+        let sim = engine.sync()?;
+        if let Some(i) = sim.first_non_finite() {
+            return Err(Error::Run(format!(
+                "particle {i} has a non-finite state at t = {t:e} s (process time)"
+            )));
+        }
+        let p = &sim.particles;
+        let (radius, height) = stage_volume(sim, die_r, 2);
+        let wetted: Vec<usize> = (0..p.len()).filter(|&i| p.wetted[i]).collect();
+        let q = |i: usize| {
+            uptake(
+                p.radius[i],
+                p.radius_dry[i],
+                &materials[p.material[i] as usize],
+                water,
+            )
+        };
+        let mean_q = if wetted.is_empty() {
+            1.0
+        } else {
+            wetted.iter().map(|&i| q(i)).sum::<f64>() / wetted.len() as f64
+        };
+        let all_swollen = wetted
+            .iter()
+            .all(|&i| q(i) >= (1.0 - FULLY_SWOLLEN) * materials[p.material[i] as usize].q_max);
+        let tablet = Region::Cylinder {
+            center_xy: DVec2::ZERO,
+            radius_m: radius,
+            z0_m: base,
+            z1_m: base + height,
+        };
+        let porosity = voxel_porosity(&p.pos, &p.radius, &tablet, voxel).porosity;
+        let front_z = (top0 - depth).max(base);
+        let wetted_porosity = if base + height - front_z > voxel {
+            let slab = Region::Cylinder {
+                center_xy: DVec2::ZERO,
+                radius_m: radius,
+                z0_m: front_z,
+                z1_m: base + height,
+            };
+            voxel_porosity(&p.pos, &p.radius, &slab, voxel).porosity
+        } else {
+            f64::NAN
+        };
+        let (mean_f, max_f) = normal_force_stats(sim);
+        let clusters = contact_clusters(p, &sim.neighbours);
+        let largest_mass = clusters.largest().map_or(0.0, |big| {
+            (0..p.len())
+                .filter(|&i| clusters.label[i] == big)
+                .map(|i| p.mass[i])
+                .sum::<f64>()
+        });
+        let total_mass: f64 = p.mass.iter().sum::<f64>().max(total_mass_dry);
+        let eroded = 1.0 - largest_mass / total_mass;
+        series.push(vec![
+            t,
+            (update * sw.steps_per_update) as f64 * sw.dt_s,
+            t * d_main / (h0 * h0),
+            depth,
+            height,
+            (height - h0) / h0,
+            0.0,
+            wetted.len() as f64,
+            mean_q,
+            porosity,
+            wetted_porosity,
+            mean_f,
+            max_f,
+            eroded,
+            clusters.sizes.len() as f64,
+            radius,
+        ]);
+        progress.update(update, || {
+            format!(
+                "t = {t:.2} s, front {:.3} mm, H {:.3} mm, {} wetted",
+                depth * 1e3,
+                height * 1e3,
+                wetted.len()
+            )
+        });
+        if at_end {
+            end_reason = "end time";
+            break;
+        }
+        if depth >= h0 && all_swollen {
+            end_reason = "front crossed the tablet and every wetted particle is swollen";
+            break;
+        }
+    }
+    progress.finish();
+    let sim = engine.into_simulation()?;
+    // Normalised swelling: ΔH/H0 over its maximum.
+    let k_sw = 5;
+    let swelling: Vec<f64> = series.rows.iter().map(|r| r[k_sw]).collect();
+    let (k_max, max_swelling) =
+        swelling
+            .iter()
+            .copied()
+            .enumerate()
+            .fold(
+                (0, f64::NEG_INFINITY),
+                |acc, (k, v)| if v > acc.1 { (k, v) } else { acc },
+            );
+    for r in &mut series.rows {
+        r[6] = if max_swelling > 0.0 {
+            r[k_sw] / max_swelling
+        } else {
+            0.0
+        };
+    }
+    let breakup_time_s = series
+        .rows
+        .iter()
+        .find(|r| 1.0 - r[13] < sw.breakup_cluster_fraction)
+        .map(|r| r[0]);
+    let last = series.rows.last().cloned().unwrap_or_default();
+    let summary = SwellSummary {
+        initial_height_m: h0,
+        initial_radius_m: r0_tablet,
+        t_star_diffusion_m2_per_s: d_main,
+        max_swelling,
+        time_to_max_swelling_s: series.rows.get(k_max).map_or(0.0, |r| r[0]),
+        t_star_at_max_swelling: series.rows.get(k_max).map_or(0.0, |r| r[2]),
+        time_to_90_percent_swelling_s: series
+            .rows
+            .iter()
+            .find(|r| r[6] >= 0.9)
+            .map_or(0.0, |r| r[0]),
+        breakup_time_s,
+        breakup_cluster_fraction: sw.breakup_cluster_fraction,
+        final_wetted: last.get(7).copied().unwrap_or(0.0) as usize,
+        final_eroded_fraction: last.get(13).copied().unwrap_or(0.0),
+        end_reason,
+        process_time_s: last.first().copied().unwrap_or(0.0),
+        simulated_time_s: (update * sw.steps_per_update) as f64 * sw.dt_s,
+        steps: update * sw.steps_per_update,
+        dt_s: sw.dt_s,
+        mass_scaling: sw.mass_scaling,
+        time_scaling: sw.time_scaling,
+        update_interval_s: interval,
+        front_a_mm: sw.front.a_mm,
+        front_b: sw.front.b,
+        backend: device.kind(),
+        device: device.describe(),
+    };
+    Ok(SwellOutcome {
+        series,
+        summary,
+        sim,
+    })
+}
