@@ -14,7 +14,9 @@ use glam::{DVec2, DVec3};
 use tabletdem::analysis::porosity::{voxel_porosity, Region};
 use tabletdem::config::{Config, Setup};
 use tabletdem::engine::gpu::GpuSimulation;
-use tabletdem::engine::state::{die_walls, Particles, SimParams, DIE_WALL, UPPER_PUNCH};
+use tabletdem::engine::state::{
+    die_walls, NeighbourEntry, NeighbourList, Particles, SimParams, DIE_WALL, UPPER_PUNCH,
+};
 use tabletdem::engine::Device;
 use tabletdem::engine::Simulation;
 use tabletdem::io::packing::{read_packing, write_packing};
@@ -72,52 +74,69 @@ fn dense_state(setup: &Setup) -> (Particles, f64) {
     (sim.particles, z)
 }
 
-/// The ejected 10k tablet, relaxed on the lower punch (built once, cached).
-fn ejected_state(setup: &Setup) -> Particles {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/bench-cache");
-    let file = dir.join("ejected-10k.csv");
-    if let Ok(spheres) = read_packing(&file) {
-        let mut p = Particles::default();
-        for s in &spheres {
-            p.push(s.pos, s.radius_m, 0, setup.materials[0].density_kg_per_m3);
-        }
-        return p;
-    }
-    eprintln!(
-        "building the ejected 10k tablet (once; cached in {})",
-        dir.display()
-    );
+/// The ejected 10k tablet, relaxed on the lower punch, with its contact histories (which a
+/// packing file does not hold: without them the unloaded contacts would be re-loaded on the
+/// plastic branch and the tablet would burst). Built at every run (a few minutes).
+fn ejected_state(setup: &Setup) -> Simulation {
+    eprintln!("building the ejected 10k tablet (compaction with mass scaling 10⁴)");
     let (packing, _) = generate_packing(setup, &Device::Cpu, false).expect("packing");
-    let out = compact(setup, packing, &Device::Cpu, false).expect("compaction");
-    std::fs::create_dir_all(&dir).expect("cache dir");
-    write_packing(&file, &to_packed(&out.sim.particles, setup)).expect("cache");
-    out.sim.particles
+    compact(setup, packing, &Device::Cpu, false)
+        .expect("compaction")
+        .sim
 }
 
-/// `copies` ejected tablets side by side on the lower punch (a square grid, 2.1 die radii
-/// apart, die and upper punch off): a dense compacted state of any size, at rest.
-fn tablets(setup: &Setup, tablet: &Particles, params: SimParams, copies: usize) -> Simulation {
+/// `copies` copies of the ejected tablet side by side on the lower punch (a square grid,
+/// 2.1 die radii apart, die and upper punch off), each with the tablet's contact list and
+/// histories: a dense compacted state of any size, at rest.
+fn tablets(tablet: &Simulation, params: SimParams, copies: usize) -> Simulation {
     let side = (copies as f64).sqrt().ceil() as usize;
-    let pitch = 2.1 * setup.config.die.radius_m;
+    let pitch = 2.1 * tablet.walls[DIE_WALL].position_m;
+    let n = tablet.particles.len();
+    let (q, nl) = (&tablet.particles, &tablet.neighbours);
     let mut p = Particles::default();
+    let mut list = NeighbourList {
+        offsets: vec![0],
+        ..Default::default()
+    };
+    let mut wall_history = Vec::with_capacity(copies * n);
     for k in 0..copies {
         let offset = DVec3::new(
             (k % side) as f64 - 0.5 * (side - 1) as f64,
             (k / side) as f64 - 0.5 * (side - 1) as f64,
             0.0,
         ) * pitch;
-        for i in 0..tablet.len() {
-            p.push(
-                tablet.pos[i] + offset,
-                tablet.radius[i],
-                tablet.material[i],
-                setup.materials[0].density_kg_per_m3,
-            );
+        for i in 0..n {
+            let idx = p.len();
+            p.push(q.pos[i] + offset, q.radius[i], q.material[i], 1.0);
+            p.vel[idx] = q.vel[i];
+            p.omega[idx] = q.omega[i];
+            p.mass[idx] = q.mass[i];
+            p.inertia[idx] = q.inertia[i];
+            for e in nl.of(i) {
+                list.entries.push(NeighbourEntry {
+                    partner: e.partner + (k * n) as u32,
+                    history: e.history,
+                });
+            }
+            list.offsets.push(list.entries.len() as u32);
+            list.ref_pos.push(nl.ref_pos[i] + offset);
+            list.ref_radius.push(nl.ref_radius[i]);
+            wall_history.push(tablet.wall_history[i]);
         }
     }
-    let mut walls = die_walls(setup.config.die.radius_m, 1.0);
-    walls[DIE_WALL].enabled = false;
-    Simulation::new(p, walls, setup.pairs.clone(), params)
+    Simulation {
+        particles: p,
+        walls: tablet.walls,
+        wall_history,
+        neighbours: list,
+        grid: Default::default(),
+        pairs: tablet.pairs.clone(),
+        params,
+        forces: Default::default(),
+        wall_totals: Default::default(),
+        time_s: 0.0,
+        steps: 0,
+    }
 }
 
 fn engine(c: &mut Criterion) {
@@ -165,7 +184,7 @@ fn engine(c: &mut Criterion) {
             let state = if copies == 0 {
                 sim.clone()
             } else {
-                tablets(&setup, &ejected, sim.params, copies)
+                tablets(&ejected, sim.params, copies)
             };
             let n = state.particles.len();
             let mut gs = match GpuSimulation::upload(&gpu, &state, None, &Default::default()) {

@@ -236,6 +236,21 @@ fn execute(cli: Cli) -> Result<()> {
                 setup.tc_s,
                 setup.config.numerics.mass_scaling
             );
+            match &setup.swelling {
+                Ok(w) => println!(
+                    "  swelling: front y = {}·t^{} mm, dt = {:e} s = {:.3}·tc, mass scaling {}, \
+                     time scaling {}, {} steps per {} s update",
+                    w.front.a_mm,
+                    w.front.b,
+                    w.dt_s,
+                    w.dt_s / w.tc_s,
+                    w.mass_scaling,
+                    w.time_scaling,
+                    w.steps_per_update,
+                    w.update_interval_s
+                ),
+                Err(why) => println!("  swelling: not runnable ({why})"),
+            }
             Ok(())
         }
         Command::Run { config, run } => run_command(config.as_deref(), run, Stages::Whole),

@@ -114,6 +114,16 @@ fn malformed_configs_and_inputs_are_refused_with_one_line_naming_the_field() {
             vec![],
             "unknown variant `plastic`",
         ),
+        (
+            format!("{GOOD}[swelling]\nfront = {{ preset = \"ph101_eps22\" }}\ndt_s = 1e-6\n"),
+            vec![],
+            "swelling.dt_s = 0.000001: is",
+        ),
+        (
+            format!("{GOOD}[swelling]\nfront = {{ preset = \"ph101_eps22\" }}\noutput_interval_s = 0.15\n"),
+            vec![],
+            "swelling.output_interval_s = 0.15",
+        ),
     ];
     assert!(cases.len() >= 8);
     for (config, extra, want) in &cases {

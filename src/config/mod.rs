@@ -731,7 +731,16 @@ impl Config {
             time_scaling: n.time_scaling,
             steps_per_update,
             updates_per_output,
-            update_interval_s: steps_per_update as f64 * dt * n.time_scaling,
+            // The interval the steps make (the configured one unless it is not a whole
+            // number of steps).
+            update_interval_s: {
+                let made = steps_per_update as f64 * dt * n.time_scaling;
+                if (made - sw.update_interval_s).abs() <= 1e-9 * sw.update_interval_s {
+                    sw.update_interval_s
+                } else {
+                    made
+                }
+            },
             end_time_s: sw.end_time_s,
             water_density_kg_per_m3: sw.water_density_kg_per_m3,
             breakup_cluster_fraction: sw.breakup_cluster_fraction,
