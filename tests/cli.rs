@@ -273,3 +273,64 @@ fn swelling_commands_need_a_front_and_a_readable_tablet() {
     );
     assert!(!out.exists(), "bad input leaves no output");
 }
+
+#[test]
+fn swell_from_an_ejected_tablet_file_swells_it_without_bursting() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(
+        &cfg,
+        r#"
+        name = "t"
+        [formulation]
+        components = [{ material = "PH101", count = 200 }]
+        [die]
+        radius_m = 0.3e-3
+        [compaction]
+        mean_speed_m_per_s = 0.25
+        target_pressure_mpa = 100
+        [numerics]
+        dt_s = 1e-6
+        mass_scaling = 1e4
+        time_scaling = 1e3
+        output_interval_s = 1e-4
+        [swelling]
+        front = { preset = "ph101_eps22" }
+        output_interval_s = 0.5
+        end_time_s = 3
+        "#,
+    )
+    .unwrap();
+    let run = |args: &[&str], out: &str| {
+        let o = Command::new(BIN)
+            .args(args)
+            .arg(&cfg)
+            .args(["--quiet", "--backend", "cpu", "--output"])
+            .arg(dir.path().join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&["compact"], "c");
+    let ejected = dir.path().join("c/ejected.csv");
+    assert!(ejected.exists());
+    assert!(
+        !dir.path().join("c/swelling.csv").exists(),
+        "compact does not swell"
+    );
+    run(&["swell", "--from", ejected.to_str().unwrap()], "s");
+    let csv = std::fs::read_to_string(dir.path().join("s/swelling.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 6, "outputs at 0.5, 1, …, 3 s");
+    let last = rows.last().unwrap();
+    // Columns: swelling (5), eroded_fraction (13).
+    assert!(last[5] > 0.02, "the tablet swells: ΔH/H0 = {}", last[5]);
+    assert!(last[13] < 0.05, "it does not burst: eroded {}", last[13]);
+    let summary = std::fs::read_to_string(dir.path().join("s/summary.json")).unwrap();
+    assert!(summary.contains("\"swelling\"") && !summary.contains("\"compaction\""));
+}

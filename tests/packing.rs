@@ -6,7 +6,7 @@ use common::*;
 use tabletdem::config::Config;
 use tabletdem::engine::Device;
 use tabletdem::io::packing::{parse_packing, to_csv};
-use tabletdem::protocol::packing::{from_packed, generate_packing, to_packed};
+use tabletdem::protocol::packing::{from_packed, generate_packing, to_packed, Placement};
 
 #[test]
 fn small_packing_is_loose_random_inside_the_die_and_reproducible() {
@@ -43,6 +43,7 @@ fn small_packing_is_loose_random_inside_the_die_and_reproducible() {
         &parse_packing(&to_csv(&to_packed(&a, &s)), "t").unwrap(),
         &s,
         "t",
+        Placement::InDie,
     )
     .unwrap();
     assert_eq!(back.pos, a.pos);

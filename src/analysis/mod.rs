@@ -2,4 +2,5 @@
 
 pub mod clusters;
 pub mod height;
+pub mod pores;
 pub mod porosity;

@@ -36,6 +36,42 @@ impl LudingParams {
         self.phi_f * r_star_m
     }
 
+    /// The history of a contact at rest at overlap `overlap_m`: the plastic overlap δ0 equals
+    /// the overlap (zero force), with the δmax that makes it, δ0 = (1 − k1/k2(δmax))·δmax.
+    /// For a tablet imported without its histories: its contacts start unloaded instead of
+    /// being re-loaded on the plastic branch. Overlaps beyond δ0,lim keep δ0 = δ0,lim.
+    pub fn rest_history(&self, overlap_m: f64, r_star_m: f64) -> NormalHistory {
+        let d0_of = |dmax: f64| {
+            ((1.0 - self.k1 / self.k2(dmax, r_star_m)) * dmax).min(self.delta0_lim(r_star_m))
+        };
+        let lim = self.delta_lim(r_star_m);
+        if overlap_m <= 0.0 {
+            return NormalHistory::default();
+        }
+        if overlap_m >= d0_of(lim) {
+            return NormalHistory {
+                delta_max: lim.max(overlap_m),
+                delta0: d0_of(lim.max(overlap_m)),
+                delta_prev: overlap_m,
+            };
+        }
+        // δ0(δmax) rises monotonically from 0 to δ0(δlim): bisection.
+        let (mut lo, mut hi) = (overlap_m, lim);
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if d0_of(mid) < overlap_m {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        NormalHistory {
+            delta_max: hi,
+            delta0: overlap_m,
+            delta_prev: overlap_m,
+        }
+    }
+
     /// Unloading stiffness k2 for a given δmax (Eq. 2), in N/m.
     pub fn k2(&self, delta_max_m: f64, r_star_m: f64) -> f64 {
         let delta_lim = self.delta_lim(r_star_m);
@@ -92,6 +128,28 @@ pub fn luding_normal_force(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rest_history_gives_zero_force_at_its_overlap() {
+        let p = LudingParams {
+            k1: 1e4,
+            kp: 1.4e5,
+            kc: 1e3,
+            phi_f: 0.999,
+        };
+        let r_star = 40e-6;
+        for overlap in [1e-8, 1e-7, 1e-6, 5e-6, 2e-5] {
+            let mut h = p.rest_history(overlap, r_star);
+            assert!((h.delta0 - overlap).abs() <= 1e-12 * overlap);
+            let want = (1.0 - p.k1 / p.k2(h.delta_max, r_star)) * h.delta_max;
+            assert!(
+                (want - overlap).abs() <= 1e-9 * overlap,
+                "{want} vs {overlap}"
+            );
+            let f = luding_normal_force(overlap, r_star, &p, &mut h);
+            assert!(f.abs() <= 1e-9 * p.k1 * overlap, "force {f} at {overlap}");
+        }
+    }
     use proptest::prelude::*;
 
     const P: LudingParams = LudingParams {

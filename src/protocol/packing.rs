@@ -288,9 +288,24 @@ pub fn to_packed(particles: &Particles, setup: &Setup) -> Vec<PackedSphere> {
         .collect()
 }
 
+/// Where the spheres of an imported packing must lie.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Placement {
+    /// A loose packing: inside the die, above the lower punch (tolerance 1% of a radius).
+    InDie,
+    /// An ejected tablet: above the lower punch only (tolerance 10% of a radius, the
+    /// overlap a resting tablet may keep with the punch).
+    OnPunch,
+}
+
 /// Particles from packing-file rows: materials must be those of the formulation, and every
-/// sphere must lie inside the die above the lower punch (tolerance 1% of its radius).
-pub fn from_packed(spheres: &[PackedSphere], setup: &Setup, origin: &str) -> Result<Particles> {
+/// sphere must lie where `placement` says.
+pub fn from_packed(
+    spheres: &[PackedSphere],
+    setup: &Setup,
+    origin: &str,
+    placement: Placement,
+) -> Result<Particles> {
     let die_r = setup.config.die.radius_m;
     let err = |message: String| Error::Packing {
         path: origin.to_string(),
@@ -317,7 +332,14 @@ pub fn from_packed(spheres: &[PackedSphere], setup: &Setup, origin: &str) -> Res
             })?;
         let rho = (s.pos.x * s.pos.x + s.pos.y * s.pos.y).sqrt();
         let tol = 0.01 * s.radius_m;
-        if rho + s.radius_m > die_r + tol || s.pos.z - s.radius_m < -tol {
+        if placement == Placement::OnPunch {
+            if s.pos.z - s.radius_m < -10.0 * tol {
+                return Err(err(format!(
+                    "sphere id {} at z = {:e} m, r = {:e} m lies below the lower punch (z = 0)",
+                    s.id, s.pos.z, s.radius_m
+                )));
+            }
+        } else if rho + s.radius_m > die_r + tol || s.pos.z - s.radius_m < -tol {
             return Err(err(format!(
                 "sphere id {} at ({:e}, {:e}, {:e}) m, r = {:e} m lies outside the die \
                  (radius {die_r:e} m, lower punch at z = 0)",
@@ -331,7 +353,12 @@ pub fn from_packed(spheres: &[PackedSphere], setup: &Setup, origin: &str) -> Res
             setup.materials[m].density_kg_per_m3,
         );
     }
-    // Overlapping spheres beyond 20% of the smaller radius mean a broken file.
+    // Overlaps beyond 20% of the smaller radius mean a broken loose packing; in a compacted
+    // tablet (plastic overlaps may approach R*), only a sphere wholly inside another.
+    let (limit, what) = match placement {
+        Placement::InDie => (0.2, "20% of the smaller radius: not a loose packing"),
+        Placement::OnPunch => (2.0, "the smaller diameter (one sphere inside another)"),
+    };
     let r_max = particles.radius.iter().copied().fold(0.0, f64::max);
     let grid = bin(&particles.pos, 2.0 * r_max);
     for i in 0..particles.len() {
@@ -350,10 +377,9 @@ pub fn from_packed(spheres: &[PackedSphere], setup: &Setup, origin: &str) -> Res
                         }
                         let overlap = particles.radius[i] + particles.radius[j]
                             - (particles.pos[j] - particles.pos[i]).length();
-                        if overlap > 0.2 * particles.radius[i].min(particles.radius[j]) {
+                        if overlap > limit * particles.radius[i].min(particles.radius[j]) {
                             return Err(err(format!(
-                                "spheres {} and {} overlap by {overlap:e} m, more than 20% of \
-                                 the smaller radius: not a loose packing",
+                                "spheres {} and {} overlap by {overlap:e} m, more than {what}",
                                 spheres[i].id, spheres[j].id
                             )));
                         }

@@ -16,13 +16,14 @@ use crate::engine::{Backend, Device};
 use crate::error::{Error, Result};
 use crate::io::packing::{read_packing, write_packing};
 use crate::io::{check_output_dir, prepare_output_dir, write_atomic, write_json};
+use crate::physics::geometry::equivalent_radius;
 use crate::physics::timestep::StepCheck;
 use crate::protocol::compaction::{
     compact, CompactionOutcome, CompactionSummary, VOLUME_DEFINITIONS,
 };
 use crate::protocol::disintegration::{disintegrate, SwellOutcome, SwellSummary};
 use crate::protocol::packing::{
-    from_packed, generate_packing, measure_packing, to_packed, PackingReport,
+    from_packed, generate_packing, measure_packing, to_packed, PackingReport, Placement,
 };
 
 /// Options of a run.
@@ -73,12 +74,13 @@ pub struct RunSummary {
 pub fn named_packing(
     setup: &Setup,
     file: Option<&Path>,
+    placement: Placement,
 ) -> Result<Option<(Particles, PackingReport)>> {
     let Some(path) = file.or(setup.config.packing.file.as_deref()) else {
         return Ok(None);
     };
     let spheres = read_packing(path)?;
-    let particles = from_packed(&spheres, setup, &path.display().to_string())?;
+    let particles = from_packed(&spheres, setup, &path.display().to_string(), placement)?;
     let report = measure_packing(&particles, setup.config.die.radius_m);
     Ok(Some((particles, report)))
 }
@@ -96,7 +98,8 @@ pub fn dt_warning(setup: &Setup) -> Option<String> {
 }
 
 /// Packing → compaction → ejection (→ disintegration), writing `packing.csv`,
-/// `compaction.csv`, `swelling.csv`, `summary.json` and `config.toml` into `opts.output`.
+/// `compaction.csv`, `ejected.csv`, `swelling.csv`, `summary.json` and `config.toml` into
+/// `opts.output`.
 pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     // Read every input (and make the packing) before creating the output directory.
     check_output_dir(&opts.output, opts.force)?;
@@ -108,7 +111,11 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     if swell {
         setup.swelling()?;
     }
-    let named = named_packing(setup, opts.packing_file.as_deref())?;
+    let placement = match opts.stages {
+        Stages::SwellOnly => Placement::OnPunch,
+        _ => Placement::InDie,
+    };
+    let named = named_packing(setup, opts.packing_file.as_deref(), placement)?;
     if opts.stages == Stages::SwellOnly && named.is_none() {
         return Err(Error::invalid(
             "--from",
@@ -135,6 +142,11 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     } else {
         let outcome = compact(setup, packing, &device, opts.progress)?;
         write_compaction_series(setup, &outcome, &opts.output)?;
+        // The ejected tablet, re-usable with `tabletdem swell --from` (without histories).
+        write_packing(
+            &opts.output.join("ejected.csv"),
+            &to_packed(&outcome.sim.particles, setup),
+        )?;
         (Some(outcome.summary), outcome.sim)
     };
     let swelling = if swell {
@@ -163,7 +175,10 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
 }
 
 /// A packing file taken as an ejected tablet: on the lower punch at z = 0, die and upper
-/// punch removed, no contact history.
+/// punch removed. The file has no contact histories; every touching pair starts at rest
+/// (its overlap taken as plastic, zero force: `LudingParams::rest_history`), as in a tablet
+/// relaxed after ejection — without this the unloaded contacts would be re-loaded on the
+/// plastic branch and the tablet would burst.
 fn ejected_from_packing(setup: &Setup, particles: Particles) -> Simulation {
     let r_min = particles
         .radius
@@ -173,7 +188,22 @@ fn ejected_from_packing(setup: &Setup, particles: Particles) -> Simulation {
     let mut walls = die_walls(setup.config.die.radius_m, 1.0);
     walls[DIE_WALL].enabled = false;
     let params = crate::protocol::sim_params(setup, r_min);
-    Simulation::new(particles, walls, setup.pairs.clone(), params)
+    let mut sim = Simulation::new(particles, walls, setup.pairs.clone(), params);
+    let p = &sim.particles;
+    for i in 0..p.len() {
+        let range = sim.neighbours.offsets[i] as usize..sim.neighbours.offsets[i + 1] as usize;
+        for e in &mut sim.neighbours.entries[range] {
+            let j = e.partner as usize;
+            let overlap = p.radius[i] + p.radius[j] - (p.pos[j] - p.pos[i]).length();
+            if overlap > 0.0 {
+                let law = &sim.pairs.pair(p.material[i], p.material[j]).luding;
+                let r_star = equivalent_radius(p.radius[i], p.radius[j]);
+                e.history.normal = law.rest_history(overlap, r_star);
+                e.history.active = true;
+            }
+        }
+    }
+    sim
 }
 
 fn write_compaction_series(setup: &Setup, outcome: &CompactionOutcome, dir: &Path) -> Result<()> {

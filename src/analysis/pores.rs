@@ -1,0 +1,233 @@
+//! Pore bodies of a tetrahedral unit (SPEC §10): the void sphere tangent to the unit's four
+//! particle spheres (Apollonius' problem, outer tangency) and the tetrahedron's inradius.
+//! The regular tetrahedralisation that makes the units is issue 5's next step.
+
+use glam::DVec3;
+
+/// The pore body of a unit of four spheres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PoreBody {
+    /// The void sphere tangent to the four spheres: centre and radius (m).
+    Open { centre: DVec3, radius_m: f64 },
+    /// No void sphere fits between the four spheres (they overlap too much, or the tangent
+    /// sphere falls outside the tetrahedron).
+    Closed,
+}
+
+/// Solves 3×3 `m·x = b` by Cramer's rule; `None` when singular.
+fn solve3(m: [DVec3; 3], b: DVec3) -> Option<DVec3> {
+    let det = m[0].dot(m[1].cross(m[2]));
+    if det.abs() <= f64::EPSILON * m[0].length() * m[1].length() * m[2].length() {
+        return None;
+    }
+    // Rows m[i]; x = (b·(m1×m2), m0·(b×m2)… ) via the adjugate of the row matrix.
+    let c0 = m[1].cross(m[2]);
+    let c1 = m[2].cross(m[0]);
+    let c2 = m[0].cross(m[1]);
+    Some((c0 * b.x + c1 * b.y + c2 * b.z) / det)
+}
+
+/// Whether `p` lies inside (or on) the tetrahedron `v`.
+fn inside(v: &[DVec3; 4], p: DVec3) -> bool {
+    let orient = |a: DVec3, b: DVec3, c: DVec3, d: DVec3| (b - a).dot((c - a).cross(d - a));
+    let whole = orient(v[0], v[1], v[2], v[3]);
+    let faces = [
+        orient(p, v[1], v[2], v[3]),
+        orient(v[0], p, v[2], v[3]),
+        orient(v[0], v[1], p, v[3]),
+        orient(v[0], v[1], v[2], p),
+    ];
+    let tol = 1e-12 * whole.abs();
+    faces.iter().all(|f| f * whole.signum() >= -tol)
+}
+
+/// The void sphere externally tangent to the four spheres (`centres`, `radii`) with its
+/// centre inside their tetrahedron, or [`PoreBody::Closed`].
+///
+/// Subtracting the tangency conditions |x − ci| = ri + ρ pairwise gives three linear
+/// equations (ci − c0)·x' + (ri − r0)·ρ = ½(|ci − c0|² − (ri − r0)(ri + r0)) in x' = x − c0,
+/// so x' = p − ρ·q; the first condition then is a quadratic in ρ, whose smallest
+/// positive root is the pore body.
+pub fn pore_body(centres: [DVec3; 4], radii: [f64; 4]) -> PoreBody {
+    let c0 = centres[0];
+    let rel = [centres[1] - c0, centres[2] - c0, centres[3] - c0];
+    let dr = [
+        radii[1] - radii[0],
+        radii[2] - radii[0],
+        radii[3] - radii[0],
+    ];
+    let rhs = DVec3::new(
+        0.5 * (rel[0].length_squared() - dr[0] * (radii[1] + radii[0])),
+        0.5 * (rel[1].length_squared() - dr[1] * (radii[2] + radii[0])),
+        0.5 * (rel[2].length_squared() - dr[2] * (radii[3] + radii[0])),
+    );
+    let (Some(p), Some(q)) = (
+        solve3(rel, rhs),
+        solve3(rel, DVec3::new(dr[0], dr[1], dr[2])),
+    ) else {
+        return PoreBody::Closed;
+    };
+    // |p − ρq|² = (r0 + ρ)²  →  (q·q − 1)ρ² − 2(p·q + r0)ρ + (p·p − r0²) = 0.
+    let r0 = radii[0];
+    let a = q.dot(q) - 1.0;
+    let b = -2.0 * (p.dot(q) + r0);
+    let c = p.dot(p) - r0 * r0;
+    let roots: Vec<f64> = if a.abs() <= 1e-14 {
+        if b == 0.0 {
+            vec![]
+        } else {
+            vec![-c / b]
+        }
+    } else {
+        let disc = b * b - 4.0 * a * c;
+        if disc < 0.0 {
+            vec![]
+        } else {
+            // The numerically stable pair of roots.
+            let s = -0.5 * (b + b.signum() * disc.sqrt());
+            let mut r = vec![s / a];
+            if s != 0.0 {
+                r.push(c / s);
+            }
+            r
+        }
+    };
+    let mut best: Option<(f64, DVec3)> = None;
+    for rho in roots {
+        if !(rho > 0.0 && rho.is_finite()) {
+            continue;
+        }
+        let x = c0 + p - q * rho;
+        if inside(&centres, x) && best.is_none_or(|(r, _)| rho < r) {
+            best = Some((rho, x));
+        }
+    }
+    match best {
+        Some((radius_m, centre)) => PoreBody::Open { centre, radius_m },
+        None => PoreBody::Closed,
+    }
+}
+
+/// Radius of the sphere inscribed in the tetrahedron of the four centres (3V / area), the
+/// geometric alternative to the pore body.
+pub fn inradius(v: [DVec3; 4]) -> f64 {
+    let volume = ((v[1] - v[0]).dot((v[2] - v[0]).cross(v[3] - v[0]))).abs() / 6.0;
+    let area = |a: DVec3, b: DVec3, c: DVec3| 0.5 * (b - a).cross(c - a).length();
+    let total = area(v[1], v[2], v[3])
+        + area(v[0], v[2], v[3])
+        + area(v[0], v[1], v[3])
+        + area(v[0], v[1], v[2]);
+    3.0 * volume / total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn open_radius(b: PoreBody) -> f64 {
+        match b {
+            PoreBody::Open { radius_m, .. } => radius_m,
+            PoreBody::Closed => panic!("closed"),
+        }
+    }
+
+    #[test]
+    fn fcc_tetrahedral_and_octahedral_holes() {
+        let r = 1.0;
+        // Regular tetrahedron of touching spheres (edge 2r): hole (√(3/2) − 1)·r = 0.2247·r.
+        let e = 2.0 * r;
+        let v = [
+            DVec3::new(0.0, 0.0, 0.0),
+            DVec3::new(e, 0.0, 0.0),
+            DVec3::new(0.5 * e, 0.5 * 3f64.sqrt() * e, 0.0),
+            DVec3::new(0.5 * e, 3f64.sqrt() / 6.0 * e, (2.0f64 / 3.0).sqrt() * e),
+        ];
+        let t = open_radius(pore_body(v, [r; 4]));
+        assert!((t - ((1.5f64).sqrt() - 1.0) * r).abs() <= 1e-12, "{t}");
+        assert!((t / r - 0.2247).abs() < 1e-4);
+        // A tetrahedron of the octahedral hole (vertices ±a on the axes, a = √2·r): the hole
+        // at the centre, (√2 − 1)·r = 0.4142·r, lies on the shared edge.
+        let a = 2f64.sqrt() * r;
+        let o = [
+            DVec3::new(a, 0.0, 0.0),
+            DVec3::new(0.0, a, 0.0),
+            DVec3::new(0.0, 0.0, a),
+            DVec3::new(0.0, 0.0, -a),
+        ];
+        let h = open_radius(pore_body(o, [r; 4]));
+        assert!((h - (2f64.sqrt() - 1.0) * r).abs() <= 1e-12, "{h}");
+    }
+
+    #[test]
+    fn unequal_spheres_match_an_independent_newton_solution() {
+        let c = [
+            DVec3::new(0.0, 0.0, 0.0),
+            DVec3::new(2.1, 0.1, 0.0),
+            DVec3::new(0.9, 1.9, 0.2),
+            DVec3::new(1.0, 0.7, 1.8),
+        ];
+        let r = [1.0, 0.8, 0.9, 0.7];
+        let PoreBody::Open { centre, radius_m } = pore_body(c, r) else {
+            panic!("closed")
+        };
+        // Newton on F_i(x, ρ) = |x − c_i| − r_i − ρ from the centroid.
+        let mut x = (c[0] + c[1] + c[2] + c[3]) / 4.0;
+        let mut rho = 0.1;
+        for _ in 0..50 {
+            let mut jac = [[0.0f64; 4]; 4];
+            let mut f = [0.0f64; 4];
+            for i in 0..4 {
+                let d = x - c[i];
+                let len = d.length();
+                f[i] = len - r[i] - rho;
+                let g = d / len;
+                jac[i] = [g.x, g.y, g.z, -1.0];
+            }
+            // Gaussian elimination on the 4×4 system jac·δ = −f.
+            let mut m = [[0.0f64; 5]; 4];
+            for i in 0..4 {
+                m[i][..4].copy_from_slice(&jac[i]);
+                m[i][4] = -f[i];
+            }
+            for k in 0..4 {
+                let piv = (k..4)
+                    .max_by(|&a, &b| m[a][k].abs().total_cmp(&m[b][k].abs()))
+                    .unwrap();
+                m.swap(k, piv);
+                for i in k + 1..4 {
+                    let s = m[i][k] / m[k][k];
+                    for j in k..5 {
+                        m[i][j] -= s * m[k][j];
+                    }
+                }
+            }
+            let mut d = [0.0f64; 4];
+            for k in (0..4).rev() {
+                let s: f64 = (k + 1..4).map(|j| m[k][j] * d[j]).sum();
+                d[k] = (m[k][4] - s) / m[k][k];
+            }
+            x += DVec3::new(d[0], d[1], d[2]);
+            rho += d[3];
+        }
+        assert!((radius_m - rho).abs() <= 1e-9 * rho, "{radius_m} vs {rho}");
+        assert!((centre - x).length() <= 1e-9);
+        for i in 0..4 {
+            assert!(((centre - c[i]).length() - r[i] - radius_m).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn overlapping_spheres_close_the_pore_and_the_inradius_is_geometric() {
+        // Four spheres so large that they cover the tetrahedron: no void sphere.
+        let e = 2.0;
+        let v = [
+            DVec3::new(0.0, 0.0, 0.0),
+            DVec3::new(e, 0.0, 0.0),
+            DVec3::new(0.5 * e, 0.5 * 3f64.sqrt() * e, 0.0),
+            DVec3::new(0.5 * e, 3f64.sqrt() / 6.0 * e, (2.0f64 / 3.0).sqrt() * e),
+        ];
+        assert_eq!(pore_body(v, [1.3; 4]), PoreBody::Closed);
+        // Regular tetrahedron of edge e: inradius e/√24.
+        assert!((inradius(v) - e / 24f64.sqrt()).abs() < 1e-14);
+    }
+}
