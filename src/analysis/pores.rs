@@ -194,10 +194,11 @@ mod tests {
                     .max_by(|&a, &b| m[a][k].abs().total_cmp(&m[b][k].abs()))
                     .unwrap();
                 m.swap(k, piv);
-                for i in k + 1..4 {
-                    let s = m[i][k] / m[k][k];
-                    for j in k..5 {
-                        m[i][j] -= s * m[k][j];
+                let pivot_row = m[k];
+                for row in m.iter_mut().skip(k + 1) {
+                    let s = row[k] / pivot_row[k];
+                    for (v, p) in row.iter_mut().zip(pivot_row).skip(k) {
+                        *v -= s * p;
                     }
                 }
             }

@@ -732,11 +732,11 @@ impl GpuSimulation {
         if self.control.halted != 0 {
             return Ok(0);
         }
-        let start = self.control.step as u64;
+        let mut done = 0u64;
         let mut left = steps;
         while left > 0 {
             let k = left.min(STEPS_PER_SUBMISSION);
-            let before = self.control.step as u64;
+            let before = self.control.step;
             let mut encoder = gpu
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -745,7 +745,9 @@ impl GpuSimulation {
             self.encode_steps(&mut encoder, k, false);
             gpu.queue.submit([encoder.finish()]);
             let c = self.read_control(gpu)?;
-            left -= c.step as u64 - before;
+            let ran = c.step.wrapping_sub(before) as u64;
+            done += ran;
+            left -= ran;
             if c.halted != 0 {
                 if c.event == EVENT_OVERFLOW {
                     self.grow_list(gpu, c.needed)?;
@@ -757,8 +759,23 @@ impl GpuSimulation {
                 }
                 break;
             }
+            self.rebase_steps(gpu);
         }
-        Ok(self.control.step as u64 - start)
+        Ok(done)
+    }
+
+    /// Keeps the device's u32 step counter far from wrapping (a swelling run at the
+    /// article's dt takes billions of steps): past 2³¹ its count moves into `base_steps`
+    /// and the phase start with it.
+    fn rebase_steps(&mut self, gpu: &Gpu) {
+        let c = &mut self.control;
+        if c.step < 1 << 31 {
+            return;
+        }
+        self.base_steps += c.step as u64;
+        c.phase_start = c.phase_start.wrapping_sub(c.step);
+        c.step = 0;
+        self.write_control(gpu);
     }
 
     /// The control state as the host sees it after the last read-back.
