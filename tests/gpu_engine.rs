@@ -239,3 +239,77 @@ fn two_gpu_runs_are_bitwise_identical() {
     assert_eq!(a.sim.particles.vel, b.sim.particles.vel);
     assert_eq!(a.sim.neighbours.entries, b.sim.neighbours.entries);
 }
+
+#[test]
+fn a_list_that_outgrows_its_buffers_mid_run_grows_without_changing_the_run() {
+    let Some(gpu) = common::gpu() else { return };
+    use tabletdem::engine::control::{ControlState, PunchControl, PunchProfile};
+    let s = common::setup(
+        r#"
+        [formulation]
+        components = [{ material = "PH101", count = 400 }]
+        [die]
+        radius_m = 0.35e-3
+        [compaction]
+        mean_speed_m_per_s = 0.25
+        target_pressure_mpa = 100
+        [numerics]
+        dt_s = 1e-6
+        mass_scaling = 1e4
+        "#,
+    );
+    let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
+    let top = packing
+        .pos
+        .iter()
+        .zip(&packing.radius)
+        .map(|(p, r)| p.z + r)
+        .fold(0.0, f64::max);
+    let mut walls = tabletdem::engine::state::die_walls(s.config.die.radius_m, top);
+    walls[1].enabled = true;
+    let r_min = packing.radius.iter().copied().fold(f64::INFINITY, f64::min);
+    let sim = Simulation::new(
+        packing,
+        walls,
+        s.pairs.clone(),
+        tabletdem::protocol::sim_params(&s, r_min),
+    );
+    let punch = PunchControl {
+        profile: PunchProfile {
+            kind: tabletdem::config::SpeedProfile::Constant,
+            mean_speed_m_per_s: 0.25,
+            stroke_time_s: 1.0,
+        },
+        area_m2: std::f64::consts::PI * 0.35e-3 * 0.35e-3,
+        target_pa: 1e12,
+        stroke_end_m: 0.0,
+    };
+    let mut start = sim.clone();
+    start.walls[1].velocity_m_per_s = -0.25;
+    let run = |tight: bool| {
+        let mut g =
+            GpuSimulation::upload(&gpu, &start, Some(&punch), &ControlState::loading(0)).unwrap();
+        if tight {
+            // Exactly the uploaded list: the first rebuild of a denser state overflows.
+            g.resize_list(&gpu, start.neighbours.entries.len() as u32)
+                .unwrap();
+        }
+        let small = g.list_capacity();
+        // 1,500 steps: the punch moves 0.375 mm into the loose packing.
+        assert_eq!(g.advance(&gpu, 1500).unwrap(), 1500);
+        let mut out = start.clone();
+        g.download(&gpu, &mut out).unwrap();
+        (out, small, g.list_capacity())
+    };
+    let (wide, _, _) = run(false);
+    let (tight, small, grown) = run(true);
+    assert!(grown > small, "the list grew: {small} → {grown}");
+    assert!(wide.neighbours.entries.len() > start.neighbours.entries.len());
+    assert!(wide.neighbours.builds > start.neighbours.builds + 2);
+    assert_eq!(
+        wide.particles.pos, tight.particles.pos,
+        "same run bit for bit"
+    );
+    assert_eq!(wide.particles.vel, tight.particles.vel);
+    assert_eq!(wide.neighbours.entries, tight.neighbours.entries);
+}

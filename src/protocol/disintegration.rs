@@ -187,7 +187,11 @@ pub fn disintegrate(
     let mut series = Series::new(&SWELL_COLUMNS);
     let interval = sw.update_interval_s;
     let updates_total = (sw.end_time_s / interval).ceil() as u64;
-    let progress = Progress::new("disintegration", updates_total, show_progress);
+    let progress = Progress::new(
+        "swelling",
+        updates_total * sw.steps_per_update,
+        show_progress,
+    );
     let end_reason;
     let mut update = 0u64;
     loop {
@@ -284,7 +288,7 @@ pub fn disintegrate(
             clusters.sizes.len() as f64,
             radius,
         ]);
-        progress.update(update, || {
+        progress.update(update * sw.steps_per_update, || {
             format!(
                 "t = {t:.2} s, front {:.3} mm, H {:.3} mm, {} wetted",
                 depth * 1e3,
