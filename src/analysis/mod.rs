@@ -2,5 +2,6 @@
 
 pub mod clusters;
 pub mod height;
+pub mod maps;
 pub mod pores;
 pub mod porosity;

@@ -27,7 +27,8 @@ pub enum Region {
 }
 
 impl Region {
-    fn bounds(&self) -> (DVec3, DVec3) {
+    /// The region's axis-aligned bounding box.
+    pub fn bounds(&self) -> (DVec3, DVec3) {
         match *self {
             Region::Cylinder {
                 center_xy,
@@ -90,93 +91,151 @@ pub struct Porosity {
     pub voxel_m: f64,
 }
 
-/// Porosity of `region` for spheres at `pos` with radii `radius`, voxel edge `voxel_m`.
-///
-/// Layer by layer (one z per voxel layer, in parallel): each sphere crossing the layer
-/// covers a disc; each voxel row of the disc gets the sphere's chord set in a bitmap; then
-/// the bits inside the region's span of each row are counted. The work is one bit-range
-/// fill per (sphere, row) chord.
-pub fn voxel_porosity(pos: &[DVec3], radius: &[f64], region: &Region, voxel_m: f64) -> Porosity {
-    let h = voxel_m;
-    let (lo, hi) = region.bounds();
-    let n = |a: f64, b: f64| (((b - a) / h).ceil() as usize).max(1);
-    let (nx, ny, nz) = (n(lo.x, hi.x), n(lo.y, hi.y), n(lo.z, hi.z));
-    let centre = |o: f64, i: usize| o + (i as f64 + 0.5) * h;
-    // Voxel index (fractional) whose centre is at coordinate v: centres at o + (i + ½)h.
-    let index_of = |v: f64, o: f64| (v - o) / h - 0.5;
+/// The voxel grid of a region over a sphere set: dimensions, and the spheres binned along z
+/// so that each voxel layer is filled from the few spheres that cross it.
+pub struct VoxelGrid<'a> {
+    pos: &'a [DVec3],
+    radius: &'a [f64],
+    pub lo: DVec3,
+    pub voxel_m: f64,
+    pub dims: [usize; 3],
+    /// u64 words per voxel row along x.
+    pub words: usize,
+    bins: Vec<Vec<u32>>,
+    bin_m: f64,
+}
 
-    // Spheres touching the region's box, binned along z by the bins their extent covers.
-    let candidates: Vec<usize> = (0..pos.len())
-        .filter(|&i| {
+impl<'a> VoxelGrid<'a> {
+    /// The grid over the bounding box of `region` with voxel edge `voxel_m`.
+    pub fn new(pos: &'a [DVec3], radius: &'a [f64], region: &Region, voxel_m: f64) -> Self {
+        let h = voxel_m;
+        let (lo, hi) = region.bounds();
+        // Voxels per axis; an extent that is a whole number of voxels up to rounding gets
+        // exactly that number.
+        let n = |a: f64, b: f64| ((((b - a) / h) * (1.0 - 1e-12)).ceil() as usize).max(1);
+        let dims = [n(lo.x, hi.x), n(lo.y, hi.y), n(lo.z, hi.z)];
+        // Spheres touching the region's box, binned along z by the bins their extent covers.
+        let candidates: Vec<usize> = (0..pos.len())
+            .filter(|&i| {
+                let (p, r) = (pos[i], radius[i]);
+                p.x + r >= lo.x
+                    && p.x - r <= hi.x
+                    && p.y + r >= lo.y
+                    && p.y - r <= hi.y
+                    && p.z + r >= lo.z
+                    && p.z - r <= hi.z
+            })
+            .collect();
+        let mean_r = if candidates.is_empty() {
+            h
+        } else {
+            candidates.iter().map(|&i| radius[i]).sum::<f64>() / candidates.len() as f64
+        };
+        let bin_m = mean_r.max(h);
+        let nbz = ((hi.z - lo.z) / bin_m).floor() as usize + 1;
+        let mut grid = VoxelGrid {
+            pos,
+            radius,
+            lo,
+            voxel_m: h,
+            dims,
+            words: dims[0].div_ceil(64),
+            bins: vec![Vec::new(); nbz],
+            bin_m,
+        };
+        for &i in &candidates {
             let (p, r) = (pos[i], radius[i]);
-            p.x + r >= lo.x
-                && p.x - r <= hi.x
-                && p.y + r >= lo.y
-                && p.y - r <= hi.y
-                && p.z + r >= lo.z
-                && p.z - r <= hi.z
-        })
-        .collect();
-    let mean_r = if candidates.is_empty() {
-        h
-    } else {
-        candidates.iter().map(|&i| radius[i]).sum::<f64>() / candidates.len() as f64
-    };
-    let bin = mean_r.max(h);
-    let nbz = ((hi.z - lo.z) / bin).floor() as usize + 1;
-    let zbin = |v: f64| (((v - lo.z) / bin).floor().max(0.0) as usize).min(nbz - 1);
-    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); nbz];
-    for &i in &candidates {
-        let (p, r) = (pos[i], radius[i]);
-        for bin in &mut bins[zbin(p.z - r)..=zbin(p.z + r)] {
-            bin.push(i as u32);
+            let (b0, b1) = (grid.zbin(p.z - r), grid.zbin(p.z + r));
+            for bin in &mut grid.bins[b0..=b1] {
+                bin.push(i as u32);
+            }
         }
+        grid
     }
 
-    let words = nx.div_ceil(64);
+    fn zbin(&self, v: f64) -> usize {
+        let nbz = self.bins.len();
+        (((v - self.lo.z) / self.bin_m).floor().max(0.0) as usize).min(nbz - 1)
+    }
+
+    /// Centre coordinate of voxel `i` along an axis starting at `origin`.
+    pub fn centre(&self, origin: f64, i: usize) -> f64 {
+        origin + (i as f64 + 0.5) * self.voxel_m
+    }
+
+    /// Fractional voxel index whose centre is at coordinate `v` (centres at o + (i + ½)h).
+    fn index_of(&self, v: f64, origin: f64) -> f64 {
+        (v - origin) / self.voxel_m - 0.5
+    }
+
+    /// Voxel span [a, b] along x of the x-interval [x0, x1], if any.
+    pub fn x_span(&self, x0: f64, x1: f64) -> Option<(usize, usize)> {
+        let a = ceil_i64(self.index_of(x0, self.lo.x)).max(0);
+        let b = floor_i64(self.index_of(x1, self.lo.x)).min(self.dims[0] as i64 - 1);
+        (a <= b).then_some((a as usize, b as usize))
+    }
+
+    /// Solid bitmap of layer `k`: `dims[1]` rows of `words` u64, bit i of row j set when the
+    /// voxel centre (i, j, k) lies inside a sphere. Each sphere crossing the layer covers a
+    /// disc; each voxel row of the disc gets the sphere's chord set.
+    pub fn layer(&self, k: usize) -> Vec<u64> {
+        let [_, ny, _] = self.dims;
+        let (lo, words) = (self.lo, self.words);
+        let z = self.centre(lo.z, k);
+        let mut bits = vec![0u64; ny * words];
+        for &s in &self.bins[self.zbin(z)] {
+            let s = s as usize;
+            let (p, r) = (self.pos[s], self.radius[s]);
+            let dz = z - p.z;
+            let disc2 = r * r - dz * dz;
+            if disc2 <= 0.0 {
+                continue;
+            }
+            let disc = disc2.sqrt();
+            let j0 = ceil_i64(self.index_of(p.y - disc, lo.y)).max(0);
+            let j1 = floor_i64(self.index_of(p.y + disc, lo.y)).min(ny as i64 - 1);
+            for j in j0..=j1 {
+                let dy = self.centre(lo.y, j as usize) - p.y;
+                let w2 = disc2 - dy * dy;
+                if w2 <= 0.0 {
+                    continue;
+                }
+                let w = w2.sqrt();
+                if let Some((a, e)) = self.x_span(p.x - w, p.x + w) {
+                    let row = j as usize * words;
+                    set_bits(&mut bits[row..row + words], a, e);
+                }
+            }
+        }
+        bits
+    }
+}
+
+/// Porosity of `region` for spheres at `pos` with radii `radius`, voxel edge `voxel_m`.
+///
+/// Layer by layer (one z per voxel layer, in parallel, [`VoxelGrid::layer`]); then the bits
+/// inside the region's span of each row are counted. The work is one bit-range fill per
+/// (sphere, row) chord.
+pub fn voxel_porosity(pos: &[DVec3], radius: &[f64], region: &Region, voxel_m: f64) -> Porosity {
+    let grid = VoxelGrid::new(pos, radius, region, voxel_m);
+    let [_, ny, nz] = grid.dims;
+    let words = grid.words;
+    let lo = grid.lo;
     let (total, void): (u64, u64) = (0..nz)
         .into_par_iter()
         .map(|k| {
-            let z = centre(lo.z, k);
+            let z = grid.centre(lo.z, k);
             // The region's voxel span of every row of this layer.
             let spans: Vec<Option<(usize, usize)>> = (0..ny)
                 .map(|j| {
-                    let (x0, x1) = region.row_span(centre(lo.y, j), z)?;
-                    let a = ceil_i64(index_of(x0, lo.x)).max(0);
-                    let b = floor_i64(index_of(x1, lo.x)).min(nx as i64 - 1);
-                    (a <= b).then_some((a as usize, b as usize))
+                    let (x0, x1) = region.row_span(grid.centre(lo.y, j), z)?;
+                    grid.x_span(x0, x1)
                 })
                 .collect();
             if spans.iter().all(Option::is_none) {
                 return (0, 0);
             }
-            let mut bits = vec![0u64; ny * words];
-            for &s in &bins[zbin(z)] {
-                let s = s as usize;
-                let (p, r) = (pos[s], radius[s]);
-                let dz = z - p.z;
-                let disc2 = r * r - dz * dz;
-                if disc2 <= 0.0 {
-                    continue;
-                }
-                let disc = disc2.sqrt();
-                let j0 = ceil_i64(index_of(p.y - disc, lo.y)).max(0);
-                let j1 = floor_i64(index_of(p.y + disc, lo.y)).min(ny as i64 - 1);
-                for j in j0..=j1 {
-                    let dy = centre(lo.y, j as usize) - p.y;
-                    let w2 = disc2 - dy * dy;
-                    if w2 <= 0.0 {
-                        continue;
-                    }
-                    let w = w2.sqrt();
-                    let a = ceil_i64(index_of(p.x - w, lo.x)).max(0);
-                    let e = floor_i64(index_of(p.x + w, lo.x)).min(nx as i64 - 1);
-                    if a <= e {
-                        let row = j as usize * words;
-                        set_bits(&mut bits[row..row + words], a as usize, e as usize);
-                    }
-                }
-            }
+            let bits = grid.layer(k);
             let (mut total, mut void) = (0u64, 0u64);
             for (j, span) in spans.iter().enumerate() {
                 if let Some((a, b)) = *span {
@@ -196,7 +255,7 @@ pub fn voxel_porosity(pos: &[DVec3], radius: &[f64], region: &Region, voxel_m: f
         },
         voxels: total,
         void_voxels: void,
-        voxel_m: h,
+        voxel_m,
     }
 }
 
@@ -213,7 +272,7 @@ fn ceil_i64(x: f64) -> i64 {
 }
 
 /// Sets bits a..=b.
-fn set_bits(bits: &mut [u64], a: usize, b: usize) {
+pub(crate) fn set_bits(bits: &mut [u64], a: usize, b: usize) {
     let (wa, wb) = (a / 64, b / 64);
     let mask_from = |i: usize| !0u64 << (i % 64);
     let mask_to = |i: usize| !0u64 >> (63 - i % 64);
@@ -229,7 +288,7 @@ fn set_bits(bits: &mut [u64], a: usize, b: usize) {
 }
 
 /// Counts set bits in a..=b.
-fn count_bits(bits: &[u64], a: usize, b: usize) -> u64 {
+pub(crate) fn count_bits(bits: &[u64], a: usize, b: usize) -> u64 {
     let (wa, wb) = (a / 64, b / 64);
     let mask_from = |i: usize| !0u64 << (i % 64);
     let mask_to = |i: usize| !0u64 >> (63 - i % 64);
