@@ -5,3 +5,4 @@ pub mod height;
 pub mod maps;
 pub mod pores;
 pub mod porosity;
+pub mod predicates;
