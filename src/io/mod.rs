@@ -1,6 +1,7 @@
 //! Files in and out. Every output is written to a temporary file beside its target and then
 //! renamed, so an interrupted run never leaves a half-written file.
 
+pub mod image;
 pub mod packing;
 pub mod series;
 
