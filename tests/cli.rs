@@ -1,6 +1,8 @@
 //! The command line: bad input gives one clear line naming the field and a non-zero exit,
 //! and leaves no output behind.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -280,25 +282,13 @@ fn swell_from_an_ejected_tablet_file_swells_it_without_bursting() {
     let cfg = dir.path().join("c.toml");
     std::fs::write(
         &cfg,
-        r#"
-        name = "t"
-        [formulation]
-        components = [{ material = "PH101", count = 200 }]
-        [die]
-        radius_m = 0.3e-3
-        [compaction]
-        mean_speed_m_per_s = 0.25
-        target_pressure_mpa = 100
-        [numerics]
-        dt_s = 1e-6
-        mass_scaling = 1e4
-        time_scaling = 1e3
-        output_interval_s = 1e-4
-        [swelling]
-        front = { preset = "ph101_eps22" }
-        output_interval_s = 0.5
-        end_time_s = 3
-        "#,
+        common::fast_tablet_toml(
+            r#"{ material = "PH101", count = 200 }"#,
+            0.3e-3,
+            "time_scaling = 1e3",
+            "[swelling]\nfront = { preset = \"ph101_eps22\" }\noutput_interval_s = 0.5\n\
+             end_time_s = 3",
+        ),
     )
     .unwrap();
     let run = |args: &[&str], out: &str| {

@@ -119,22 +119,12 @@ fn whole_compaction_on_the_gpu_matches_the_cpu() {
         return;
     };
     // 2,000 PH101 spheres; mass scaling 1e4 and dt = 1e-6 s keep the run to 5,700 steps.
-    let s = common::setup(
-        r#"
-        name = "parity"
-        [formulation]
-        components = [{ material = "PH101", count = 2000 }]
-        [die]
-        radius_m = 0.585e-3
-        [compaction]
-        mean_speed_m_per_s = 0.25
-        target_pressure_mpa = 100
-        [numerics]
-        dt_s = 1e-6
-        mass_scaling = 1e4
-        output_interval_s = 1e-4
-        "#,
-    );
+    let s = common::setup(&common::fast_tablet_toml(
+        r#"{ material = "PH101", count = 2000 }"#,
+        0.585e-3,
+        "",
+        "",
+    ));
     let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
     let cpu = compact(&s, packing.clone(), &Device::Cpu, false).unwrap();
     let gpu = compact(&s, packing, &device, false).unwrap();
@@ -199,22 +189,12 @@ fn two_gpu_runs_are_bitwise_identical() {
     let Some(device) = common::gpu_device() else {
         return;
     };
-    let s = common::setup(
-        r#"
-        name = "repeat"
-        [formulation]
-        components = [{ material = "PH101", count = 300 }, { material = "CCS", count = 60 }]
-        [die]
-        radius_m = 0.3e-3
-        [compaction]
-        mean_speed_m_per_s = 0.25
-        target_pressure_mpa = 100
-        [numerics]
-        dt_s = 1e-6
-        mass_scaling = 1e4
-        output_interval_s = 1e-4
-        "#,
-    );
+    let s = common::setup(&common::fast_tablet_toml(
+        r#"{ material = "PH101", count = 300 }, { material = "CCS", count = 60 }"#,
+        0.3e-3,
+        "",
+        "",
+    ));
     let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
     let a = compact(&s, packing.clone(), &device, false).unwrap();
     let b = compact(&s, packing, &device, false).unwrap();
@@ -244,20 +224,12 @@ fn two_gpu_runs_are_bitwise_identical() {
 fn a_list_that_outgrows_its_buffers_mid_run_grows_without_changing_the_run() {
     let Some(gpu) = common::gpu() else { return };
     use tabletdem::engine::control::{ControlState, PunchControl, PunchProfile};
-    let s = common::setup(
-        r#"
-        [formulation]
-        components = [{ material = "PH101", count = 400 }]
-        [die]
-        radius_m = 0.35e-3
-        [compaction]
-        mean_speed_m_per_s = 0.25
-        target_pressure_mpa = 100
-        [numerics]
-        dt_s = 1e-6
-        mass_scaling = 1e4
-        "#,
-    );
+    let s = common::setup(&common::fast_tablet_toml(
+        r#"{ material = "PH101", count = 400 }"#,
+        0.35e-3,
+        "",
+        "",
+    ));
     let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
     let top = packing
         .pos

@@ -43,19 +43,12 @@ fn rms_relative(a: &[DVec3], b: &[DVec3]) -> f64 {
 fn forces_and_steps_on_a_compacted_5000_particle_packing_match_the_cpu() {
     let Some(gpu) = common::gpu() else { return };
     // A PH101/CCS blend loaded to 100 MPa (mass scaling only to get there quickly).
-    let setup = common::setup(
-        r#"
-        [formulation]
-        components = [{ material = "PH101", count = 4500 }, { material = "CCS", count = 500 }]
-        [compaction]
-        mean_speed_m_per_s = 0.25
-        target_pressure_mpa = 100
-        [numerics]
-        dt_s = 1e-6
-        mass_scaling = 1e4
-        output_interval_s = 1e-4
-        "#,
-    );
+    let setup = common::setup(&common::fast_tablet_toml(
+        r#"{ material = "PH101", count = 4500 }, { material = "CCS", count = 500 }"#,
+        1e-3,
+        "",
+        "",
+    ));
     let (packing, _) = generate_packing(&setup, &Device::Cpu, false).unwrap();
     let mut sim = load_to_target(&setup, packing, &Device::Cpu, false).unwrap();
     // Small steps (mass scaling kept from the loading, so the state stays quiet) and a

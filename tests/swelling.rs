@@ -12,27 +12,14 @@ use tabletdem::protocol::packing::generate_packing;
 /// A 300-sphere tablet of `material`, compacted quickly, with a swelling stage of `end` s at
 /// time scaling 1000 (mass scaling 1e4, dt = 1e-6 s: 100 steps per 0.1 s update).
 fn setup(material: &str, front: &str, end: f64) -> Setup {
-    common::setup(&format!(
-        r#"
-        name = "swell-test"
-        [formulation]
-        components = [{{ material = "{material}", count = 300 }}]
-        [die]
-        radius_m = 0.3e-3
-        [compaction]
-        mean_speed_m_per_s = 0.25
-        target_pressure_mpa = 100
-        [numerics]
-        dt_s = 1e-6
-        mass_scaling = 1e4
-        time_scaling = 1e3
-        output_interval_s = 1e-4
-        [swelling]
-        front = {front}
-        update_interval_s = 0.1
-        output_interval_s = 0.5
-        end_time_s = {end}
-        "#
+    common::setup(&common::fast_tablet_toml(
+        &format!(r#"{{ material = "{material}", count = 300 }}"#),
+        0.3e-3,
+        "time_scaling = 1e3",
+        &format!(
+            "[swelling]\nfront = {front}\nupdate_interval_s = 0.1\n\
+             output_interval_s = 0.5\nend_time_s = {end}"
+        ),
     ))
 }
 

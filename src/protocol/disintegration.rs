@@ -180,7 +180,6 @@ pub fn disintegrate(
         .fold(0.0, f64::max);
     let skin = sim.params.skin_m;
     let contact_point = sim.params.contact_point;
-    let total_mass_dry: f64 = sim.particles.mass.iter().sum();
     let mut engine = Engine::new(device, sim, None, ControlState::default())?;
     engine.set_max_radius(r_limit, skin)?;
 
@@ -268,7 +267,7 @@ pub fn disintegrate(
                 .map(|i| p.mass[i])
                 .sum::<f64>()
         });
-        let total_mass: f64 = p.mass.iter().sum::<f64>().max(total_mass_dry);
+        let total_mass: f64 = p.mass.iter().sum();
         let eroded = 1.0 - largest_mass / total_mass;
         series.push(vec![
             t,

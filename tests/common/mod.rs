@@ -108,3 +108,32 @@ pub fn gpu() -> Option<Gpu> {
 pub fn gpu_device() -> Option<tabletdem::engine::Device> {
     gpu().map(|g| tabletdem::engine::Device::Gpu(Box::new(g)))
 }
+
+/// TOML of a tablet compacted quickly: the blend `components` (the body of a TOML array),
+/// die radius `radius_m`, punch at 0.25 m/s to 100 MPa, mass scaling 1e4 with dt = 1e-6 s,
+/// outputs every 1e-4 s; `numerics_extra` goes into `[numerics]`, `tail` after it.
+pub fn fast_tablet_toml(
+    components: &str,
+    radius_m: f64,
+    numerics_extra: &str,
+    tail: &str,
+) -> String {
+    format!(
+        r#"
+        name = "fast"
+        [formulation]
+        components = [{components}]
+        [die]
+        radius_m = {radius_m:e}
+        [compaction]
+        mean_speed_m_per_s = 0.25
+        target_pressure_mpa = 100
+        [numerics]
+        dt_s = 1e-6
+        mass_scaling = 1e4
+        output_interval_s = 1e-4
+        {numerics_extra}
+        {tail}
+        "#
+    )
+}

@@ -108,14 +108,10 @@ impl Kernel {
             label: Some(self.name),
             timestamp_writes: None,
         });
-        pass.set_pipeline(&self.pipeline);
-        pass.set_bind_group(0, bind, &[]);
-        pass.dispatch_workgroups(groups, 1, 1);
+        self.record(&mut pass, bind, groups);
         Ok(())
     }
-}
 
-impl Kernel {
     /// Records a dispatch of `groups` workgroups into an open compute pass.
     pub fn record(&self, pass: &mut wgpu::ComputePass, bind: &wgpu::BindGroup, groups: u32) {
         pass.set_pipeline(&self.pipeline);
@@ -131,40 +127,6 @@ impl Kernel {
         args: &wgpu::Buffer,
         offset: u64,
     ) {
-        pass.set_pipeline(&self.pipeline);
-        pass.set_bind_group(0, bind, &[]);
-        pass.dispatch_workgroups_indirect(args, offset);
-    }
-
-    /// Records a dispatch of exactly `groups` workgroups.
-    pub fn dispatch_groups(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-        bind: &wgpu::BindGroup,
-        groups: u32,
-    ) {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some(self.name),
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(&self.pipeline);
-        pass.set_bind_group(0, bind, &[]);
-        pass.dispatch_workgroups(groups, 1, 1);
-    }
-
-    /// Records a dispatch whose workgroup counts the GPU reads from `args` at `offset`
-    /// (three u32; zero workgroups skip it).
-    pub fn dispatch_indirect(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-        bind: &wgpu::BindGroup,
-        args: &wgpu::Buffer,
-        offset: u64,
-    ) {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some(self.name),
-            timestamp_writes: None,
-        });
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, bind, &[]);
         pass.dispatch_workgroups_indirect(args, offset);
