@@ -6,3 +6,5 @@ pub mod maps;
 pub mod pores;
 pub mod porosity;
 pub mod predicates;
+pub mod regular;
+pub mod units;

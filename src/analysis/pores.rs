@@ -1,6 +1,6 @@
 //! Pore bodies of a tetrahedral unit (SPEC §10): the void sphere tangent to the unit's four
 //! particle spheres (Apollonius' problem, outer tangency) and the tetrahedron's inradius.
-//! The regular tetrahedralisation that makes the units is issue 5's next step.
+//! The units themselves come from [`crate::analysis::regular`], see [`crate::analysis::units`].
 
 use glam::DVec3;
 
@@ -12,7 +12,15 @@ pub enum PoreBody {
     /// No void sphere fits between the four spheres (they overlap too much, or the tangent
     /// sphere falls outside the tetrahedron).
     Closed,
+    /// The four spheres share a tangent plane (four spheres resting on a wall) or their
+    /// centres are coplanar: the void "sphere" is a half-space, ρ is infinite.
+    Flat,
 }
+
+/// |q|² − 1 below this (dimensionless: q is the rate dx/dρ of the tangent sphere's centre)
+/// means the four spheres have a common tangent plane, the quadratic's ρ² term vanishes and
+/// one root is at infinity.
+pub const FLAT_TOLERANCE: f64 = 1e-9;
 
 /// Solves 3×3 `m·x = b` by Cramer's rule; `None` when singular.
 fn solve3(m: [DVec3; 3], b: DVec3) -> Option<DVec3> {
@@ -65,32 +73,27 @@ pub fn pore_body(centres: [DVec3; 4], radii: [f64; 4]) -> PoreBody {
         solve3(rel, rhs),
         solve3(rel, DVec3::new(dr[0], dr[1], dr[2])),
     ) else {
-        return PoreBody::Closed;
+        return PoreBody::Flat;
     };
     // |p − ρq|² = (r0 + ρ)²  →  (q·q − 1)ρ² − 2(p·q + r0)ρ + (p·p − r0²) = 0.
     let r0 = radii[0];
     let a = q.dot(q) - 1.0;
     let b = -2.0 * (p.dot(q) + r0);
     let c = p.dot(p) - r0 * r0;
-    let roots: Vec<f64> = if a.abs() <= 1e-14 {
-        if b == 0.0 {
-            vec![]
-        } else {
-            vec![-c / b]
-        }
+    if a.abs() <= FLAT_TOLERANCE {
+        return PoreBody::Flat;
+    }
+    let disc = b * b - 4.0 * a * c;
+    let roots: Vec<f64> = if disc < 0.0 {
+        vec![]
     } else {
-        let disc = b * b - 4.0 * a * c;
-        if disc < 0.0 {
-            vec![]
-        } else {
-            // The numerically stable pair of roots.
-            let s = -0.5 * (b + b.signum() * disc.sqrt());
-            let mut r = vec![s / a];
-            if s != 0.0 {
-                r.push(c / s);
-            }
-            r
+        // The numerically stable pair of roots.
+        let s = -0.5 * (b + b.signum() * disc.sqrt());
+        let mut r = vec![s / a];
+        if s != 0.0 {
+            r.push(c / s);
         }
+        r
     };
     let mut best: Option<(f64, DVec3)> = None;
     for rho in roots {
@@ -127,7 +130,7 @@ mod tests {
     fn open_radius(b: PoreBody) -> f64 {
         match b {
             PoreBody::Open { radius_m, .. } => radius_m,
-            PoreBody::Closed => panic!("closed"),
+            other => panic!("{other:?}"),
         }
     }
 
@@ -230,5 +233,26 @@ mod tests {
         assert_eq!(pore_body(v, [1.3; 4]), PoreBody::Closed);
         // Regular tetrahedron of edge e: inradius e/√24.
         assert!((inradius(v) - e / 24f64.sqrt()).abs() < 1e-14);
+    }
+
+    #[test]
+    fn a_common_tangent_plane_or_coplanar_centres_make_a_flat_unit() {
+        // Spheres of different radii resting on the plane z = 0: the plane is their common
+        // tangent "sphere" of infinite radius.
+        let r = [1.0, 1.1, 0.9, 1.2];
+        let resting = [
+            DVec3::new(0.0, 0.0, r[0]),
+            DVec3::new(2.2, 0.0, r[1]),
+            DVec3::new(1.0, 2.0, r[2]),
+            DVec3::new(1.1, 0.8, r[3]),
+        ];
+        assert_eq!(pore_body(resting, r), PoreBody::Flat);
+        let coplanar = [
+            DVec3::ZERO,
+            DVec3::X * 2.0,
+            DVec3::Y * 2.0,
+            DVec3::new(2.0, 2.0, 0.0),
+        ];
+        assert_eq!(pore_body(coplanar, [0.5; 4]), PoreBody::Flat);
     }
 }

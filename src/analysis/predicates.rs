@@ -259,30 +259,24 @@ fn orient3d_exact(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> i32 {
 /// [`orient3d`] of the four points it is negative when e lies inside the orthosphere
 /// (power distance below zero: e's sphere conflicts with the unit) and zero when on it.
 pub fn power_det(p: [DVec3; 4], w: [f64; 4], e: DVec3, we: f64) -> i32 {
-    let rows: Vec<(DVec3, f64)> = (0..4)
-        .map(|i| {
-            let d = p[i] - e;
-            (d, d.length_squared() - (w[i] - we))
-        })
-        .collect();
-    let minor = |skip: usize| {
-        let r: Vec<DVec3> = (0..4).filter(|&k| k != skip).map(|k| rows[k].0).collect();
-        r[0].dot(r[1].cross(r[2]))
-    };
-    let mut det = 0.0;
-    let mut perm = 0.0;
-    for (i, row) in rows.iter().enumerate() {
+    let d = p.map(|q| q - e);
+    let lift = [0, 1, 2, 3].map(|i| d[i].length_squared() - (w[i] - we));
+    let (mut det, mut perm) = (0.0, 0.0);
+    for i in 0..4 {
+        // The 3×3 minor without row i, and its permanent of absolute values.
+        let [a, b, c] = match i {
+            0 => [d[1], d[2], d[3]],
+            1 => [d[0], d[2], d[3]],
+            2 => [d[0], d[1], d[3]],
+            _ => [d[0], d[1], d[2]],
+        };
         let s = if i % 2 == 0 { -1.0 } else { 1.0 };
-        let m = minor(i);
-        det += s * row.1 * m;
-        let r: Vec<DVec3> = (0..4)
-            .filter(|&k| k != i)
-            .map(|k| rows[k].0.abs())
-            .collect();
-        let mag = r[0].x * (r[1].y * r[2].z + r[1].z * r[2].y)
-            + r[0].y * (r[1].x * r[2].z + r[1].z * r[2].x)
-            + r[0].z * (r[1].x * r[2].y + r[1].y * r[2].x);
-        perm += (row.0.length_squared() + w[i].abs() + we.abs()) * mag;
+        det += s * lift[i] * a.dot(b.cross(c));
+        let (a, b, c) = (a.abs(), b.abs(), c.abs());
+        let mag = a.x * (b.y * c.z + b.z * c.y)
+            + a.y * (b.x * c.z + b.z * c.x)
+            + a.z * (b.x * c.y + b.y * c.x);
+        perm += (d[i].length_squared() + w[i].abs() + we.abs()) * mag;
     }
     if det.abs() > FILTER * perm {
         return sign_f(det);
