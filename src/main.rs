@@ -8,6 +8,7 @@ use clap::{Args, Parser, Subcommand};
 use tabletdem::config::{Config, Setup};
 use tabletdem::engine::{Backend, Device};
 use tabletdem::io::packing::write_packing;
+use tabletdem::protocol::analyze::{analyze, AnalyzeOptions};
 use tabletdem::protocol::packing::{generate_packing, to_packed};
 use tabletdem::protocol::run::{dt_warning, run_compaction, RunOptions, RunSummary, Stages};
 use tabletdem::{Error, Result};
@@ -59,6 +60,24 @@ enum Command {
         force: bool,
         #[command(flatten)]
         common: CommonArgs,
+    },
+    /// Pore-structure analysis (pore units, size distributions, PS/PS0, porosity maps) of a
+    /// run directory's snapshots or of one snapshot or packing CSV.
+    Analyze {
+        /// A run directory (with snapshots/) or a snapshot/packing CSV file.
+        target: PathBuf,
+        /// Output directory (default: RUN_DIR/analysis, or FILE_STEM-analysis beside the file).
+        #[arg(long)]
+        output: Option<PathBuf>,
+        /// Write into an existing, non-empty output directory.
+        #[arg(long)]
+        force: bool,
+        /// Take the [analysis] settings from this config (default: the run's config.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Engine for the porosity maps: `auto`, `gpu` or `cpu` (same maps, bit for bit).
+        #[arg(long, value_enum, default_value_t = Backend::Auto)]
+        backend: Backend,
     },
     /// List the GPU adapters wgpu can see, best first, with their limits.
     Devices,
@@ -251,6 +270,33 @@ fn execute(cli: Cli) -> Result<()> {
                 ),
                 Err(why) => println!("  swelling: not runnable ({why})"),
             }
+            Ok(())
+        }
+        Command::Analyze {
+            target,
+            output,
+            force,
+            config,
+            backend,
+        } => {
+            let opts = AnalyzeOptions {
+                target,
+                output,
+                force,
+                config,
+                backend,
+            };
+            let s = analyze(&opts)?;
+            println!(
+                "{} snapshot(s) at t = {:?} s: {} pore units at the first ({} open), mean pore \
+                 diameter {:.2} µm → {:.2} µm",
+                s.snapshots.len(),
+                s.times_s,
+                s.units_at_first,
+                s.open_at_first,
+                s.mean_diameter_um_at_first,
+                s.mean_diameter_um_at_last
+            );
             Ok(())
         }
         Command::Run { config, run } => run_command(config.as_deref(), run, Stages::Whole),

@@ -7,4 +7,5 @@ pub mod pores;
 pub mod porosity;
 pub mod predicates;
 pub mod regular;
+pub mod study;
 pub mod units;

@@ -45,6 +45,9 @@ pub struct Config {
     pub numerics: NumericsSpec,
     #[serde(default)]
     pub swelling: SwellingSpec,
+    /// Pore-structure analysis of the disintegrating tablet (SPEC §10).
+    #[serde(default)]
+    pub analysis: crate::analysis::study::AnalysisSpec,
 }
 
 fn default_name() -> String {
@@ -587,6 +590,7 @@ impl Config {
         in_range_open("numerics.skin_over_dmin", n.skin_over_dmin, 0.0, 2.0)?;
         positive("numerics.porosity_voxel_m", n.porosity_voxel_m)?;
         non_negative("numerics.gravity_m_per_s2", n.gravity_m_per_s2)?;
+        self.analysis.check()?;
 
         let (materials, counts) = self.resolve_formulation()?;
         let contacts: Vec<MaterialContact> = materials.iter().map(|m| m.contact).collect();

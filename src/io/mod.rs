@@ -3,7 +3,10 @@
 
 pub mod image;
 pub mod packing;
+pub mod pores;
 pub mod series;
+pub mod snapshot;
+pub mod svg;
 
 use std::path::{Path, PathBuf};
 

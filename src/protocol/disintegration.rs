@@ -4,11 +4,13 @@
 //! breaks up. Runs on either engine; times in the outputs are process times (the swelling
 //! clock), the simulation running them `time_scaling` times faster.
 
-use glam::DVec2;
+use glam::{DVec2, DVec3};
 use serde::Serialize;
 
 use crate::analysis::clusters::contact_clusters;
+use crate::analysis::maps::{porosity_maps, PorosityMaps};
 use crate::analysis::porosity::{voxel_porosity, Region};
+use crate::analysis::study::{PoreStudy, TabletState};
 use crate::config::{Setup, SwellingSetup};
 use crate::engine::control::ControlState;
 use crate::engine::cpu::SwellStep;
@@ -86,6 +88,52 @@ pub struct SwellOutcome {
     pub series: Series,
     pub summary: SwellSummary,
     pub sim: Simulation,
+    /// The pore study at the analysed outputs (`None` with `analysis.enabled = false`).
+    pub pores: Option<PoreStudy>,
+    /// The states the pore study saw at its profile and map times, and the first and last.
+    pub snapshots: Vec<Snapshot>,
+}
+
+/// A tablet state kept for `tabletdem analyze` (written under `snapshots/`).
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    pub time_s: f64,
+    pub pos: Vec<DVec3>,
+    pub radius: Vec<f64>,
+    pub material: Vec<u32>,
+    pub wetted: Vec<bool>,
+    pub base_z_m: f64,
+    pub top_z_m: f64,
+    pub radius_m: f64,
+    pub front_z_m: Option<f64>,
+    pub front_depth_m: f64,
+}
+
+impl Snapshot {
+    /// The state as the pore study sees it.
+    pub fn state(&self) -> TabletState<'_> {
+        TabletState {
+            time_s: self.time_s,
+            centres: &self.pos,
+            radii: &self.radius,
+            base_z_m: self.base_z_m,
+            top_z_m: self.top_z_m,
+            radius_m: self.radius_m,
+            front_z_m: self.front_z_m,
+            front_depth_m: self.front_depth_m,
+        }
+    }
+}
+
+/// The cumulative porosity maps on `device`: the GPU kernel when it is a GPU, else the CPU
+/// reference (both give the same maps, bit for bit).
+pub fn maps_on(
+    device: &Device,
+) -> impl FnMut(&[DVec3], &[f64], DVec3, DVec3, f64) -> Result<PorosityMaps> + '_ {
+    move |pos, radius, lo, hi, voxel_m| match device {
+        Device::Gpu(_) => Ok(porosity_maps(pos, radius, lo, hi, voxel_m)),
+        Device::Cpu => Ok(porosity_maps(pos, radius, lo, hi, voxel_m)),
+    }
 }
 
 /// Contact statistics of a state: mean and largest interparticle normal force (N) over the
@@ -180,6 +228,34 @@ pub fn disintegrate(
         .fold(0.0, f64::max);
     let skin = sim.params.skin_m;
     let contact_point = sim.params.contact_point;
+    let analysis = &cfg.analysis;
+    let mut study = analysis
+        .enabled
+        .then(|| PoreStudy::new(analysis.clone(), voxel));
+    let mut snapshots = Vec::new();
+    let mut maps = maps_on(device);
+    let snapshot_times: Vec<f64> = analysis
+        .profile_times_s
+        .iter()
+        .chain(&analysis.map_times_s)
+        .copied()
+        .collect();
+    if let Some(study) = &mut study {
+        let snap = Snapshot {
+            time_s: 0.0,
+            pos: sim.particles.pos.clone(),
+            radius: sim.particles.radius.clone(),
+            material: sim.particles.material.clone(),
+            wetted: sim.particles.wetted.clone(),
+            base_z_m: base,
+            top_z_m: top0,
+            radius_m: r0_tablet,
+            front_z_m: None,
+            front_depth_m: 0.0,
+        };
+        study.observe(&snap.state(), &mut maps)?;
+        snapshots.push(snap);
+    }
     let mut engine = Engine::new(device, sim, None, ControlState::default())?;
     engine.set_max_radius(r_limit, skin)?;
 
@@ -240,25 +316,57 @@ pub fn disintegrate(
         let all_swollen = wetted
             .iter()
             .all(|&i| q(i) >= (1.0 - FULLY_SWOLLEN) * materials[p.material[i] as usize].q_max);
-        let tablet = Region::Cylinder {
-            center_xy: DVec2::ZERO,
-            radius_m: radius,
-            z0_m: base,
-            z1_m: base + height,
-        };
-        let porosity = voxel_porosity(&p.pos, &p.radius, &tablet, voxel).porosity;
+        let outputs = update / sw.updates_per_output;
+        let last = at_end || (depth >= h0 && all_swollen);
         let front_z = (top0 - depth).max(base);
-        let wetted_porosity = if base + height - front_z > voxel {
-            let slab = Region::Cylinder {
+        let mut analysed = None;
+        if let Some(study) = &mut study {
+            if outputs.is_multiple_of(analysis.every_outputs) || last {
+                let previous = study.records.last().map_or(0.0, |r| r.time_s);
+                let snap = Snapshot {
+                    time_s: t,
+                    pos: p.pos.clone(),
+                    radius: p.radius.clone(),
+                    material: p.material.clone(),
+                    wetted: p.wetted.clone(),
+                    base_z_m: base,
+                    top_z_m: base + height,
+                    radius_m: radius,
+                    front_z_m: Some(front_z),
+                    front_depth_m: depth,
+                };
+                let record = study.observe(&snap.state(), &mut maps)?;
+                analysed = Some((record.porosity, record.porosity_wetted));
+                let wanted = snapshot_times
+                    .iter()
+                    .any(|&w| t >= w - 1e-9 && previous < w - 1e-9);
+                if wanted || last {
+                    snapshots.push(snap);
+                }
+            }
+        }
+        // The pore study measured the same two regions at the same voxel size.
+        let (porosity, wetted_porosity) = analysed.unwrap_or_else(|| {
+            let tablet = Region::Cylinder {
                 center_xy: DVec2::ZERO,
                 radius_m: radius,
-                z0_m: front_z,
+                z0_m: base,
                 z1_m: base + height,
             };
-            voxel_porosity(&p.pos, &p.radius, &slab, voxel).porosity
-        } else {
-            f64::NAN
-        };
+            let porosity = voxel_porosity(&p.pos, &p.radius, &tablet, voxel).porosity;
+            let wetted_porosity = if base + height - front_z > voxel {
+                let slab = Region::Cylinder {
+                    center_xy: DVec2::ZERO,
+                    radius_m: radius,
+                    z0_m: front_z,
+                    z1_m: base + height,
+                };
+                voxel_porosity(&p.pos, &p.radius, &slab, voxel).porosity
+            } else {
+                f64::NAN
+            };
+            (porosity, wetted_porosity)
+        });
         let (mean_f, max_f) = normal_force_stats(sim);
         let clusters = contact_clusters(p, &sim.neighbours);
         let largest_mass = clusters.largest().map_or(0.0, |big| {
@@ -299,7 +407,7 @@ pub fn disintegrate(
             end_reason = "end time";
             break;
         }
-        if depth >= h0 && all_swollen {
+        if last {
             end_reason = "front crossed the tablet and every wetted particle is swollen";
             break;
         }
@@ -364,5 +472,7 @@ pub fn disintegrate(
         series,
         summary,
         sim,
+        pores: study,
+        snapshots,
     })
 }

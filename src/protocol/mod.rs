@@ -1,6 +1,7 @@
 //! What drives a run: particle sizes, loose packing, die compaction with unloading and
 //! ejection, and the whole-run driver that writes the outputs.
 
+pub mod analyze;
 pub mod compaction;
 pub mod disintegration;
 pub mod packing;

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::analysis::study::PoreStudy;
 use crate::config::{Material, Setup};
 use crate::engine::state::Particles;
 use crate::engine::state::{die_walls, DIE_WALL};
@@ -18,6 +19,7 @@ use crate::io::packing::{read_packing, write_packing};
 use crate::io::{check_output_dir, prepare_output_dir, write_atomic, write_json};
 use crate::physics::geometry::equivalent_radius;
 use crate::physics::timestep::StepCheck;
+use crate::protocol::analyze::write_run_analysis;
 use crate::protocol::compaction::{
     compact, CompactionOutcome, CompactionSummary, VOLUME_DEFINITIONS,
 };
@@ -67,6 +69,46 @@ pub struct RunSummary {
     pub compaction: Option<CompactionSummary>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub swelling: Option<SwellSummary>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pores: Option<PoreSummary>,
+}
+
+/// The pore study in `summary.json`: pore-unit counts and mean pore diameters (µm) at t = 0
+/// and at the last analysed output.
+#[derive(Debug, Clone, Serialize)]
+pub struct PoreSummary {
+    pub analysed_outputs: usize,
+    pub units_t0: usize,
+    pub open_units_t0: usize,
+    pub mean_diameter_um_t0: f64,
+    pub final_time_s: f64,
+    pub mean_diameter_um_final: f64,
+    pub mean_diameter_wetted_um_final: f64,
+    pub mean_diameter_dry_um_final: f64,
+    pub profiles: usize,
+    pub map_times_s: Vec<f64>,
+}
+
+impl PoreSummary {
+    fn of(study: &PoreStudy) -> PoreSummary {
+        let first = study.records.first();
+        let last = study.records.last();
+        let f =
+            |r: Option<&crate::analysis::study::PoreRecord>,
+             g: fn(&crate::analysis::study::PoreRecord) -> f64| r.map_or(f64::NAN, g);
+        PoreSummary {
+            analysed_outputs: study.records.len(),
+            units_t0: first.map_or(0, |r| r.units),
+            open_units_t0: first.map_or(0, |r| r.open),
+            mean_diameter_um_t0: f(first, |r| r.mean_diameter_um),
+            final_time_s: f(last, |r| r.time_s),
+            mean_diameter_um_final: f(last, |r| r.mean_diameter_um),
+            mean_diameter_wetted_um_final: f(last, |r| r.mean_diameter_wetted_um),
+            mean_diameter_dry_um_final: f(last, |r| r.mean_diameter_dry_um),
+            profiles: study.profiles.len(),
+            map_times_s: study.maps.iter().map(|m| m.1).collect(),
+        }
+    }
 }
 
 /// The packing named by `file` or the config's `packing.file`, read and checked; `None`
@@ -149,9 +191,18 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         )?;
         (Some(outcome.summary), outcome.sim)
     };
+    let mut pores = None;
     let swelling = if swell {
         let out = disintegrate(setup, tablet, &device, opts.progress)?;
         write_swelling_series(setup, &out, &opts.output)?;
+        let names: Vec<String> = setup.materials.iter().map(|m| m.name.clone()).collect();
+        let notes = vec![format!(
+            "tabletdem {} pore analysis of {:?}: times are process times (s)",
+            env!("CARGO_PKG_VERSION"),
+            cfg.name
+        )];
+        write_run_analysis(&out, &names, &opts.output, &notes)?;
+        pores = out.pores.as_ref().map(PoreSummary::of);
         Some(out.summary)
     } else {
         None
@@ -169,6 +220,7 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         packing: packing_report,
         compaction,
         swelling,
+        pores,
     };
     write_json(&opts.output.join("summary.json"), &summary)?;
     Ok(summary)

@@ -1,0 +1,261 @@
+//! Output files of a pore study (SPEC §10): `pores/` with the per-time series, the
+//! pore-size distributions and the PS/PS0 profiles as CSV and SVG, and `maps/` with the
+//! cumulative porosity maps as CSV and PNG. Every file is written atomically.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::analysis::study::PoreStudy;
+use crate::error::{Error, Result};
+use crate::io::image::{map_csv, write_map_png};
+use crate::io::series::Series;
+use crate::io::svg::{normalised_density, Corner, Plot};
+use crate::io::write_atomic;
+
+/// Columns of `pores/pore_series.csv`.
+pub const PORE_COLUMNS: [&str; 17] = [
+    "time_s",
+    "front_depth_mm",
+    "units",
+    "open",
+    "closed",
+    "hull",
+    "flat",
+    "overlapped",
+    "outside",
+    "mean_diameter_um",
+    "mean_diameter_wetted_um",
+    "mean_diameter_dry_um",
+    "porosity",
+    "porosity_wetted",
+    "porosity_dry",
+    "ps_ratio_behind_front",
+    "behind_front_units",
+];
+
+/// The PSD plot's x axis ends where this fraction of each distribution lies below.
+const PSD_PLOT_QUANTILE: f64 = 0.999;
+
+/// A labelled time at which a pore-size distribution is shown.
+#[derive(Debug, Clone)]
+pub struct PsdTime {
+    pub label: String,
+    pub time_s: f64,
+}
+
+/// Writes `pores/` and `maps/` under `dir`. `psd_times` picks the distributions (the record
+/// nearest each time is used); `notes` go into each CSV's comment header.
+pub fn write_pore_study(
+    dir: &Path,
+    study: &PoreStudy,
+    psd_times: &[PsdTime],
+    notes: &[String],
+) -> Result<()> {
+    let pores = dir.join("pores");
+    std::fs::create_dir_all(&pores).map_err(|e| Error::io("create", &pores, e))?;
+    let spec = &study.spec;
+    let size_name = match spec.pore_size {
+        crate::analysis::units::PoreSize::PoreBody => "pore-body diameter",
+        crate::analysis::units::PoreSize::Inradius => "tetrahedron in-diameter",
+    };
+    let mut comment = notes.to_vec();
+    comment.push(format!(
+        "pore size: {size_name} (µm); open units only; units on the hull, flat, closed or \
+         overlapping a fifth sphere are counted separately"
+    ));
+
+    // The series.
+    let mut series = Series::new(&PORE_COLUMNS);
+    for r in &study.records {
+        series.push(vec![
+            r.time_s,
+            r.front_depth_m * 1e3,
+            r.units as f64,
+            r.open as f64,
+            r.closed as f64,
+            r.hull as f64,
+            r.flat as f64,
+            r.overlapped as f64,
+            r.outside as f64,
+            r.mean_diameter_um,
+            r.mean_diameter_wetted_um,
+            r.mean_diameter_dry_um,
+            r.porosity,
+            r.porosity_wetted,
+            r.porosity_dry,
+            r.ps_ratio_behind_front,
+            r.behind_front_units as f64,
+        ]);
+    }
+    series.write(&pores.join("pore_series.csv"), &comment)?;
+    let line = |k: usize| -> Vec<(f64, f64)> {
+        study
+            .records
+            .iter()
+            .zip(&series.rows)
+            .map(|(r, row)| (r.time_s, row[k]))
+            .collect()
+    };
+    Plot::new(
+        "Mean pore size of the wetted and dry domains",
+        "time (s)",
+        format!("mean {size_name} (µm)"),
+    )
+    .legend_at(Corner::BottomRight)
+    .line_with_markers("whole tablet", line(9))
+    .line_with_markers("wetted (behind the front)", line(10))
+    .line_with_markers("dry (ahead of the front)", line(11))
+    .write(&pores.join("mean_pore_size.svg"))?;
+
+    // Pore-size distributions.
+    let chosen: Vec<(&PsdTime, &crate::analysis::study::PoreRecord)> = psd_times
+        .iter()
+        .filter_map(|p| study.record_near(p.time_s).map(|r| (p, r)))
+        .collect();
+    let bins = chosen
+        .iter()
+        .map(|(_, r)| r.histogram.len())
+        .max()
+        .unwrap_or(0);
+    let edges: Vec<f64> = (0..=bins).map(|b| b as f64 * spec.psd_bin_um).collect();
+    let mut csv = String::new();
+    for c in &comment {
+        let _ = writeln!(csv, "# {c}");
+    }
+    let _ = write!(csv, "bin_lo_um,bin_hi_um");
+    for (p, r) in &chosen {
+        let _ = write!(csv, ",count_{}_t{:.3}s", p.label, r.time_s);
+    }
+    csv.push('\n');
+    for b in 0..bins {
+        let _ = write!(csv, "{},{}", edges[b], edges[b + 1]);
+        for (_, r) in &chosen {
+            let _ = write!(csv, ",{}", r.histogram.get(b).copied().unwrap_or(0));
+        }
+        csv.push('\n');
+    }
+    write_atomic(&pores.join("psd.csv"), csv.as_bytes())?;
+    let mut plot = Plot::new(
+        "Pore-size distribution",
+        format!("{size_name} (µm)"),
+        "probability density (1/µm)",
+    );
+    for (p, r) in &chosen {
+        let counts: Vec<f64> = (0..bins)
+            .map(|b| r.histogram.get(b).copied().unwrap_or(0) as f64)
+            .collect();
+        plot = plot.bars(
+            format!("{} (t = {:.2} s)", p.label, r.time_s),
+            edges.clone(),
+            normalised_density(&edges, &counts),
+        );
+    }
+    // The x axis up to the diameter below which 99.9% of each distribution lies: a few
+    // very large pores would otherwise squeeze the plot.
+    let reach = chosen
+        .iter()
+        .map(|(_, r)| {
+            let total: u64 = r.histogram.iter().sum();
+            let mut acc = 0;
+            let k = r
+                .histogram
+                .iter()
+                .position(|&c| {
+                    acc += c;
+                    acc as f64 >= PSD_PLOT_QUANTILE * total as f64
+                })
+                .unwrap_or(0);
+            edges[(k + 1).min(bins)]
+        })
+        .fold(0.0, f64::max);
+    if bins > 0 && reach > 0.0 {
+        plot.x_range(0.0, reach).write(&pores.join("psd.svg"))?;
+    }
+
+    // PS/PS0 height profiles.
+    if !study.profiles.is_empty() {
+        let mut csv = String::new();
+        for c in &comment {
+            let _ = writeln!(csv, "# {c}");
+        }
+        let _ = writeln!(
+            csv,
+            "# PS/PS0 of the t = 0 units with PS0 < {} µm, by the height of their pore centre; \
+             closed pores count as 0",
+            spec.ps0_max_um
+        );
+        let _ = writeln!(
+            csv,
+            "requested_time_s,time_s,height_mm,mean_ps_ratio,units,closed_in_profile"
+        );
+        let mut plot = Plot::new(
+            format!(
+                "Pore-size ratio over the tablet height (PS0 < {} µm)",
+                spec.ps0_max_um
+            ),
+            "PS/PS0 (–)",
+            "height above the base (mm)",
+        )
+        .legend_at(Corner::TopLeft);
+        for p in &study.profiles {
+            for k in 0..p.height_mm.len() {
+                let _ = writeln!(
+                    csv,
+                    "{},{},{},{},{},{}",
+                    p.requested_s, p.time_s, p.height_mm[k], p.mean_ratio[k], p.units[k], p.closed
+                );
+            }
+            plot = plot.line_with_markers(
+                format!("t = {:.2} s", p.time_s),
+                p.mean_ratio
+                    .iter()
+                    .zip(&p.height_mm)
+                    .map(|(&r, &h)| (r, h))
+                    .collect::<Vec<_>>(),
+            );
+        }
+        write_atomic(&pores.join("ps_ratio_profile.csv"), csv.as_bytes())?;
+        plot.write(&pores.join("ps_ratio_profile.svg"))?;
+    }
+    let behind: Vec<(f64, f64)> = study
+        .records
+        .iter()
+        .filter(|r| r.behind_front_units > 0)
+        .map(|r| (r.front_depth_m * 1e3, r.ps_ratio_behind_front))
+        .collect();
+    if !behind.is_empty() {
+        Plot::new(
+            format!(
+                "Pore-size ratio within {} mm behind the front",
+                spec.behind_front_mm
+            ),
+            "front depth (mm)",
+            "PS/PS0 (–)",
+        )
+        .line_with_markers("mean PS/PS0", behind)
+        .write(&pores.join("ps_ratio_front.svg"))?;
+    }
+
+    // Cumulative porosity maps.
+    if !study.maps.is_empty() {
+        let maps_dir = dir.join("maps");
+        std::fs::create_dir_all(&maps_dir).map_err(|e| Error::io("create", &maps_dir, e))?;
+        for (_, t, m) in &study.maps {
+            for (axis, map) in [("x", &m.along_x), ("y", &m.along_y), ("z", &m.along_z)] {
+                let stem = format!("t{t:07.3}s_along_{axis}");
+                write_atomic(
+                    &maps_dir.join(format!("{stem}.csv")),
+                    map_csv(map).as_bytes(),
+                )?;
+                write_map_png(
+                    &maps_dir.join(format!("{stem}.png")),
+                    map,
+                    0.0,
+                    1.0,
+                    &format!("void fraction along {axis}"),
+                )?;
+            }
+        }
+    }
+    Ok(())
+}
