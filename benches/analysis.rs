@@ -1,12 +1,13 @@
 //! Pore-analysis throughput: the regular tetrahedralisation of 100,000 random weighted points
-//! (issue 5 asks for under 10 s in release mode) and of a dense sphere packing of the same
-//! size. Results go into docs/performance.md.
+//! (issue 5 asks for under 10 s in release mode), and the pore units (pore bodies and flags)
+//! on top. Results go into docs/performance.md.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tabletdem::analysis::regular::RegularTriangulation;
+use tabletdem::analysis::units::pore_units;
 
 /// `n` spheres at uniform random centres in the unit cube, radii uniform in [r/2, r] with r
 /// half the mean spacing (so neighbours overlap as in a compacted tablet).

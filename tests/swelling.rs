@@ -10,7 +10,8 @@ use tabletdem::protocol::disintegration::{disintegrate, SwellOutcome};
 use tabletdem::protocol::packing::generate_packing;
 
 /// A 300-sphere tablet of `material`, compacted quickly, with a swelling stage of `end` s at
-/// time scaling 1000 (mass scaling 1e4, dt = 1e-6 s: 100 steps per 0.1 s update).
+/// time scaling 1000 (mass scaling 1e4, dt = 1e-6 s: 100 steps per 0.1 s update). The pore
+/// analysis is off: tests/pores.rs covers it.
 fn setup(material: &str, front: &str, end: f64) -> Setup {
     common::setup(&common::fast_tablet_toml(
         &format!(r#"{{ material = "{material}", count = 300 }}"#),
@@ -18,7 +19,7 @@ fn setup(material: &str, front: &str, end: f64) -> Setup {
         "time_scaling = 1e3",
         &format!(
             "[swelling]\nfront = {front}\nupdate_interval_s = 0.1\n\
-             output_interval_s = 0.5\nend_time_s = {end}"
+             output_interval_s = 0.5\nend_time_s = {end}\n[analysis]\nenabled = false"
         ),
     ))
 }
