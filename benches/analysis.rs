@@ -34,6 +34,10 @@ fn triangulation(c: &mut Criterion) {
                     .count()
             })
         });
+        // Units with their pore bodies and flags (the triangulation included).
+        g.bench_function(format!("pore_units_{n}"), |b| {
+            b.iter(|| pore_units(&centres, &radii).len())
+        });
     }
     g.finish();
 }

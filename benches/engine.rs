@@ -1,8 +1,9 @@
 //! Engine throughput on a dense compacted packing (~10,000 PH101 spheres loaded to ~100 MPa
 //! in the 1 mm die), in particle-steps per second: the CPU step and neighbour rebuild, the
 //! whole GPU step (when an adapter exists) on the in-die state and on 1, 10 and 100 ejected
-//! tablets side by side (10k, 100k, 1M particles) with a per-stage breakdown from timestamp queries, and the
-//! voxel porosity. Results go into docs/performance.md.
+//! tablets side by side (10k, 100k, 1M particles) with a per-stage breakdown from timestamp
+//! queries, the voxel porosity and the cumulative porosity maps (CPU and GPU). Results go
+//! into docs/performance.md.
 //!
 //! The dense state is built once (packing, then loading with mass scaling) and cached under
 //! target/bench-cache/; the timed steps use the article's dt = 1e-8 s without mass scaling.
@@ -11,9 +12,11 @@ use std::path::PathBuf;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::{DVec2, DVec3};
+use tabletdem::analysis::maps::porosity_maps;
 use tabletdem::analysis::porosity::{voxel_porosity, Region};
 use tabletdem::config::{Config, Setup};
-use tabletdem::engine::gpu::GpuSimulation;
+use tabletdem::engine::gpu::maps::porosity_maps_gpu;
+use tabletdem::engine::gpu::{Gpu, GpuSimulation};
 use tabletdem::engine::state::{
     die_walls, NeighbourEntry, NeighbourList, Particles, SimParams, DIE_WALL, UPPER_PUNCH,
 };
@@ -239,6 +242,18 @@ fn engine(c: &mut Criterion) {
     g.bench_function("voxel_porosity_2um_dense_10k", |b| {
         b.iter(|| voxel_porosity(&pos, &rad, &region, 2e-6))
     });
+    // Cumulative porosity maps (SPEC §10.3) of a 400 × 400 × 200-voxel cuboid at mid-height.
+    let centre = DVec3::new(0.0, 0.0, top / 2.0);
+    let half = DVec3::new(400e-6, 400e-6, 200e-6);
+    let (min, max) = (centre - half, centre + half);
+    g.bench_function("porosity_maps_cpu_400x400x200", |b| {
+        b.iter(|| porosity_maps(&pos, &rad, min, max, 2e-6))
+    });
+    if let Ok(Some(gpu)) = Gpu::new() {
+        g.bench_function("porosity_maps_gpu_400x400x200", |b| {
+            b.iter(|| porosity_maps_gpu(&gpu, &pos, &rad, min, max, 2e-6).expect("GPU maps"))
+        });
+    }
     g.finish();
 }
 

@@ -128,6 +128,27 @@ fn a_swelling_run_is_analysed_and_analyze_reproduces_it() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
 
+    // The maps on the GPU (lavapipe in CI) are the CPU's, byte for byte.
+    if common::gpu().is_some() {
+        let o = run(&[
+            "analyze",
+            s.to_str().unwrap(),
+            "--backend",
+            "gpu",
+            "--output",
+            &out("gpu"),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for axis in ["x", "y", "z"] {
+            for t in ["000.000", "003.000"] {
+                let f = format!("maps/t{t}s_along_{axis}.csv");
+                let cpu = std::fs::read(s.join(&f)).unwrap();
+                let gpu = std::fs::read(d.join("gpu").join(&f)).unwrap();
+                assert!(cpu == gpu, "{f} differs between the engines");
+            }
+        }
+    }
+
     // One packing file: analysed as t = 0 beside itself.
     let o = run(&["analyze", &ejected, "--backend", "cpu"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

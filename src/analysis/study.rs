@@ -445,7 +445,7 @@ mod tests {
             radii: r,
             base_z_m: 0.0,
             top_z_m: top,
-            radius_m: 50e-6,
+            radius_m: 100e-6,
             front_z_m: front,
             front_depth_m: front.map_or(0.0, |f| top - f),
         }

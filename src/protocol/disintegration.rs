@@ -8,12 +8,13 @@ use glam::{DVec2, DVec3};
 use serde::Serialize;
 
 use crate::analysis::clusters::contact_clusters;
-use crate::analysis::maps::{porosity_maps, PorosityMaps};
+use crate::analysis::maps::{try_porosity_maps, PorosityMaps};
 use crate::analysis::porosity::{voxel_porosity, Region};
 use crate::analysis::study::{PoreStudy, TabletState};
 use crate::config::{Setup, SwellingSetup};
 use crate::engine::control::ControlState;
 use crate::engine::cpu::SwellStep;
+use crate::engine::gpu::maps::porosity_maps_gpu;
 use crate::engine::state::{DIE_WALL, LOWER_PUNCH, UPPER_PUNCH};
 use crate::engine::{Device, Engine, Simulation};
 use crate::error::{Error, Result};
@@ -131,8 +132,8 @@ pub fn maps_on(
     device: &Device,
 ) -> impl FnMut(&[DVec3], &[f64], DVec3, DVec3, f64) -> Result<PorosityMaps> + '_ {
     move |pos, radius, lo, hi, voxel_m| match device {
-        Device::Gpu(_) => Ok(porosity_maps(pos, radius, lo, hi, voxel_m)),
-        Device::Cpu => Ok(porosity_maps(pos, radius, lo, hi, voxel_m)),
+        Device::Gpu(gpu) => porosity_maps_gpu(gpu, pos, radius, lo, hi, voxel_m),
+        Device::Cpu => try_porosity_maps(pos, radius, lo, hi, voxel_m),
     }
 }
 

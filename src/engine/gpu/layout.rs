@@ -3,6 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
+use crate::analysis::maps::VoxelSphere;
 use crate::engine::state::{NeighbourEntry, SimParams, Wall, WallShape};
 use crate::physics::contact::{ContactHistory, WallLaw};
 use crate::physics::geometry::ContactPoint;
@@ -334,6 +335,54 @@ pub struct GpuSwellMaterial {
     pub _pad: f32,
 }
 
+/// Mirrors `MapsParams` in maps.wgsl: the grid and the slab of one maps submission.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuMapsParams {
+    pub nx: u32,
+    pub ny: u32,
+    /// u32 words per voxel row along x.
+    pub words: u32,
+    /// First layer of the slab and its layer count.
+    pub k0: u32,
+    pub layers: u32,
+    /// Fill items of the dispatch, and the rows each covers.
+    pub items: u32,
+    pub rows_per_item: u32,
+    pub _pad: u32,
+}
+
+/// Mirrors `VoxelSphere` in maps.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct GpuVoxelSphere {
+    pub x: i32,
+    pub y: i32,
+    pub z: i32,
+    pub r: i32,
+}
+
+impl From<&VoxelSphere> for GpuVoxelSphere {
+    fn from(s: &VoxelSphere) -> Self {
+        GpuVoxelSphere {
+            x: s.x,
+            y: s.y,
+            z: s.z,
+            r: s.r,
+        }
+    }
+}
+
+/// Mirrors `FillItem` in maps.wgsl: one `voxel_fill` invocation's sphere, layer and first
+/// row.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct GpuFillItem {
+    pub sphere: u32,
+    pub layer: u32,
+    pub row0: u32,
+}
+
 /// Size and field offsets of a Rust mirror, named as in WGSL.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RustLayout {
@@ -448,6 +497,21 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
             "swell_rate",
             layout!(GpuSwellMaterial, "SwellMaterial", [density => "density",
                 q_max => "q_max", diffusion => "diffusion", _pad => "_pad"]),
+        ),
+        (
+            "voxel_fill",
+            layout!(GpuMapsParams, "MapsParams", [nx => "nx", ny => "ny", words => "words",
+                k0 => "k0", layers => "layers", items => "items",
+                rows_per_item => "rows_per_item", _pad => "_pad"]),
+        ),
+        (
+            "voxel_fill",
+            layout!(GpuVoxelSphere, "VoxelSphere", [x => "x", y => "y", z => "z", r => "r"]),
+        ),
+        (
+            "voxel_fill",
+            layout!(GpuFillItem, "FillItem", [sphere => "sphere", layer => "layer",
+                row0 => "row0"]),
         ),
         (
             "ds_advance",

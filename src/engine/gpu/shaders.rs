@@ -27,8 +27,13 @@ pub const REDUCE: &str = include_str!("../../../shaders/reduce.wgsl");
 pub const SWELL: &str = include_str!("../../../shaders/swell.wgsl");
 /// Control stage: punch force control, rebuild criterion, indirect arguments.
 pub const CONTROL: &str = include_str!("../../../shaders/control.wgsl");
+/// Voxelisation of the cumulative porosity maps (entry points `voxel_fill`,
+/// `voxel_count_z`, `voxel_count_y`, `voxel_count_x`).
+pub const MAPS: &str = include_str!("../../../shaders/maps.wgsl");
 /// Diagnostic kernel: the normal law over a table of cases.
 pub const LAW_TABLE: &str = include_str!("../../../shaders/law_table.wgsl");
+/// Diagnostic kernel: the maps' integer square root over a table of values.
+pub const MAPS_CHECK: &str = include_str!("../../../shaders/maps_check.wgsl");
 /// Diagnostic kernel: double-single accumulation.
 pub const DS_CHECK: &str = include_str!("../../../shaders/ds_check.wgsl");
 
@@ -110,12 +115,32 @@ pub const MODULES: &[ModuleSource] = &[
         parts: &[TYPES, DS, LUDING, CONTACT, SWELL],
     },
     ModuleSource {
+        name: "voxel_fill",
+        parts: &[MAPS],
+    },
+    ModuleSource {
+        name: "voxel_count_z",
+        parts: &[MAPS],
+    },
+    ModuleSource {
+        name: "voxel_count_y",
+        parts: &[MAPS],
+    },
+    ModuleSource {
+        name: "voxel_count_x",
+        parts: &[MAPS],
+    },
+    ModuleSource {
         name: "law_table",
         parts: &[TYPES, LUDING, LAW_TABLE],
     },
     ModuleSource {
         name: "ds_advance",
         parts: &[DS, DS_CHECK],
+    },
+    ModuleSource {
+        name: "isqrt_check",
+        parts: &[MAPS, MAPS_CHECK],
     },
 ];
 
