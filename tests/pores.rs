@@ -173,6 +173,30 @@ fn analyze_refuses_bad_targets_with_one_line() {
         "cpu",
     ]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("snapshots"));
+    // Snapshots of two different tablets in one run directory.
+    std::fs::create_dir(d.join("run/snapshots")).unwrap();
+    let sphere = |k: usize| format!("{k},{}e-5,0,1e-5,1e-5,A\n", 2 * k);
+    let two: String = (0..2).map(sphere).collect();
+    let three: String = (0..3).map(sphere).collect();
+    std::fs::write(
+        d.join("run/snapshots/a.csv"),
+        format!("id,x,y,z,r,material\n{two}"),
+    )
+    .unwrap();
+    std::fs::write(
+        d.join("run/snapshots/b.csv"),
+        format!("id,x,y,z,r,material\n{three}"),
+    )
+    .unwrap();
+    let o = run(&[
+        "analyze",
+        d.join("run").to_str().unwrap(),
+        "--backend",
+        "cpu",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("must be of one tablet"), "{err}");
+    assert!(!d.join("run/analysis").exists());
     // A corrupt snapshot: the line is named, nothing is written.
     let bad = d.join("bad.csv");
     std::fs::write(

@@ -9,8 +9,8 @@ use glam::DVec3;
 pub enum PoreBody {
     /// The void sphere tangent to the four spheres: centre and radius (m).
     Open { centre: DVec3, radius_m: f64 },
-    /// No void sphere fits between the four spheres (they overlap too much, or the tangent
-    /// sphere falls outside the tetrahedron).
+    /// No void sphere fits between the four spheres: the quadratic has no positive root
+    /// (they overlap too much).
     Closed,
     /// The four spheres share a tangent plane (four spheres resting on a wall) or their
     /// centres are coplanar: the void "sphere" is a half-space, ρ is infinite.
@@ -35,22 +35,8 @@ fn solve3(m: [DVec3; 3], b: DVec3) -> Option<DVec3> {
     Some((c0 * b.x + c1 * b.y + c2 * b.z) / det)
 }
 
-/// Whether `p` lies inside (or on) the tetrahedron `v`.
-fn inside(v: &[DVec3; 4], p: DVec3) -> bool {
-    let orient = |a: DVec3, b: DVec3, c: DVec3, d: DVec3| (b - a).dot((c - a).cross(d - a));
-    let whole = orient(v[0], v[1], v[2], v[3]);
-    let faces = [
-        orient(p, v[1], v[2], v[3]),
-        orient(v[0], p, v[2], v[3]),
-        orient(v[0], v[1], p, v[3]),
-        orient(v[0], v[1], v[2], p),
-    ];
-    let tol = 1e-12 * whole.abs();
-    faces.iter().all(|f| f * whole.signum() >= -tol)
-}
-
-/// The void sphere externally tangent to the four spheres (`centres`, `radii`) with its
-/// centre inside their tetrahedron, or [`PoreBody::Closed`].
+/// The void sphere externally tangent to the four spheres (`centres`, `radii`) of least
+/// radius, or [`PoreBody::Closed`] when there is none (no positive root, SPEC §10.2).
 ///
 /// Subtracting the tangency conditions |x − ci| = ri + ρ pairwise gives three linear
 /// equations (ci − c0)·x' + (ri − r0)·ρ = ½(|ci − c0|² − (ri − r0)(ri + r0)) in x' = x − c0,
@@ -95,18 +81,18 @@ pub fn pore_body(centres: [DVec3; 4], radii: [f64; 4]) -> PoreBody {
         }
         r
     };
-    let mut best: Option<(f64, DVec3)> = None;
-    for rho in roots {
-        if !(rho > 0.0 && rho.is_finite()) {
-            continue;
-        }
-        let x = c0 + p - q * rho;
-        if inside(&centres, x) && best.is_none_or(|(r, _)| rho < r) {
-            best = Some((rho, x));
-        }
-    }
-    match best {
-        Some((radius_m, centre)) => PoreBody::Open { centre, radius_m },
+    // SPEC §10.2: the smallest positive root. Its centre may lie outside the tetrahedron
+    // (a flat cap or sliver unit); such a sphere usually cuts the sphere across the face and
+    // is then flagged by the fifth-sphere test of `analysis::units`.
+    match roots
+        .into_iter()
+        .filter(|rho| *rho > 0.0 && rho.is_finite())
+        .min_by(f64::total_cmp)
+    {
+        Some(radius_m) => PoreBody::Open {
+            centre: c0 + p - q * radius_m,
+            radius_m,
+        },
         None => PoreBody::Closed,
     }
 }
@@ -254,5 +240,27 @@ mod tests {
             DVec3::new(2.0, 2.0, 0.0),
         ];
         assert_eq!(pore_body(coplanar, [0.5; 4]), PoreBody::Flat);
+    }
+
+    #[test]
+    fn a_cap_unit_has_its_tangent_sphere_outside_the_tetrahedron() {
+        // Equal spheres on a flat "cap": a unit triangle's corners and an apex 0.1 above its
+        // centre. The tangent sphere is centred at the circumcentre, 4.95 below the plane
+        // (outside the tetrahedron), with radius 5.05 − 0.1.
+        let s3 = 3f64.sqrt() / 2.0;
+        let v = [
+            DVec3::new(1.0, 0.0, 0.0),
+            DVec3::new(-0.5, s3, 0.0),
+            DVec3::new(-0.5, -s3, 0.0),
+            DVec3::new(0.0, 0.0, 0.1),
+        ];
+        let PoreBody::Open { centre, radius_m } = pore_body(v, [0.1; 4]) else {
+            panic!("a tangent sphere exists")
+        };
+        assert!(
+            (centre - DVec3::new(0.0, 0.0, -4.95)).length() < 1e-12,
+            "{centre}"
+        );
+        assert!((radius_m - 4.95).abs() < 1e-12, "{radius_m}");
     }
 }

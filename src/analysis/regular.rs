@@ -68,9 +68,14 @@ const WALK_LIMIT_FACTOR: usize = 8;
 
 impl RegularTriangulation {
     /// Triangulates `points` with `weights` (same length; weights are squared radii for
-    /// pore units). Coordinates must be finite.
+    /// pore units). Panics on a non-finite coordinate or weight: readers and runs refuse
+    /// those first.
     pub fn new(points: &[DVec3], weights: &[f64]) -> RegularTriangulation {
         assert_eq!(points.len(), weights.len(), "one weight per point");
+        assert!(
+            points.iter().all(|p| p.is_finite()) && weights.iter().all(|w| w.is_finite()),
+            "points and weights must be finite"
+        );
         let mut t = RegularTriangulation {
             points: points.to_vec(),
             weights: weights.to_vec(),
@@ -389,7 +394,7 @@ impl RegularTriangulation {
         edges.sort_unstable_by_key(|e| e.0);
         for pair in edges.chunks_exact(2) {
             let ((ka, a, fa), (kb, b, fb)) = (pair[0], pair[1]);
-            debug_assert_eq!(ka, kb, "each cavity edge joins two new cells");
+            assert_eq!(ka, kb, "each cavity edge joins two new cells");
             self.cells[a as usize].neighbours[fa] = b;
             self.cells[b as usize].neighbours[fb] = a;
         }

@@ -13,7 +13,7 @@
 use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
-use crate::analysis::maps::PorosityMaps;
+use crate::analysis::maps::{PorosityMaps, MAX_VOXELS_PER_AXIS};
 use crate::analysis::pores::{pore_body, PoreBody};
 use crate::analysis::porosity::{voxel_porosity, Region};
 use crate::analysis::units::{pore_units, PoreSize, UnitKind};
@@ -92,11 +92,29 @@ impl AnalysisSpec {
             ));
         }
         positive("analysis.psd_bin_um", self.psd_bin_um)?;
+        if self.psd_bin_um < MIN_PSD_BIN_UM {
+            return Err(Error::invalid(
+                "analysis.psd_bin_um",
+                self.psd_bin_um,
+                format!("must be at least {MIN_PSD_BIN_UM} µm"),
+            ));
+        }
         positive("analysis.ps0_max_um", self.ps0_max_um)?;
         positive("analysis.behind_front_mm", self.behind_front_mm)?;
         positive("analysis.map_voxel_um", self.map_voxel_um)?;
         for (axis, e) in ["x", "y", "z"].iter().zip(self.map_cuboid_um) {
-            positive(&format!("analysis.map_cuboid_um ({axis})"), e)?;
+            let field = format!("analysis.map_cuboid_um ({axis})");
+            positive(&field, e)?;
+            if e / self.map_voxel_um > MAX_VOXELS_PER_AXIS as f64 {
+                return Err(Error::invalid(
+                    field,
+                    e,
+                    format!(
+                        "at most {MAX_VOXELS_PER_AXIS} voxels of analysis.map_voxel_um = {} µm",
+                        self.map_voxel_um
+                    ),
+                ));
+            }
         }
         if !(1..=1000).contains(&self.profile_bins) {
             return Err(Error::invalid(
@@ -200,6 +218,12 @@ pub struct PoreStudy {
 
 const UM: f64 = 1e6;
 
+/// Bins of a pore-size distribution at most; the last collects anything larger.
+pub const MAX_PSD_BINS: usize = 100_000;
+
+/// Smallest bin width of a pore-size distribution (µm).
+pub const MIN_PSD_BIN_UM: f64 = 0.01;
+
 /// The mean of `values`, NaN when empty.
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
     let (s, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
@@ -249,6 +273,17 @@ impl PoreStudy {
     /// Analyses `state`. `maps` computes the cumulative porosity maps of a cuboid (CPU or
     /// GPU); it is called only at the map times.
     pub fn observe(&mut self, state: &TabletState, maps: &mut MapsFn) -> Result<&PoreRecord> {
+        if let Some(f) = self.followed.iter().flat_map(|f| f.particles).max() {
+            if f as usize >= state.centres.len() {
+                return Err(Error::invalid(
+                    "particles",
+                    state.centres.len(),
+                    format!(
+                        "every analysed state must hold the particles of the first (ids up to {f})"
+                    ),
+                ));
+            }
+        }
         let spec = &self.spec;
         let units = pore_units(state.centres, state.radii);
         let diameter = |u: &crate::analysis::units::PoreUnit| 2.0 * u.radius_m(spec.pore_size) * UM;
@@ -264,7 +299,7 @@ impl PoreStudy {
         let wetted = |z: f64| front.is_some_and(|f| z >= f);
         let mut histogram = Vec::new();
         for u in &open {
-            let bin = (diameter(u) / spec.psd_bin_um).floor() as usize;
+            let bin = ((diameter(u) / spec.psd_bin_um).floor() as usize).min(MAX_PSD_BINS - 1);
             if bin >= histogram.len() {
                 histogram.resize(bin + 1, 0);
             }
@@ -345,12 +380,14 @@ impl PoreStudy {
             histogram,
         };
         for &want in &spec.profile_times_s {
-            if first_at_or_after(want, state.time_s, previous) {
+            let done = self.profiles.iter().any(|p| p.time_s == state.time_s);
+            if first_at_or_after(want, state.time_s, previous) && !done {
                 self.profiles.push(self.profile(want, state, &ratios));
             }
         }
         for &want in &self.spec.map_times_s {
-            if first_at_or_after(want, state.time_s, previous) {
+            let done = self.maps.iter().any(|m| m.1 == state.time_s);
+            if first_at_or_after(want, state.time_s, previous) && !done {
                 let (lo, hi) = self.map_cuboid(state);
                 let m = maps(
                     state.centres,

@@ -4,6 +4,7 @@
 //! enter pore-size statistics; the others are counted separately.
 
 use glam::DVec3;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::analysis::pores::{inradius, pore_body, PoreBody};
@@ -149,7 +150,9 @@ pub fn pore_units(centres: &[DVec3], radii: &[f64]) -> Vec<PoreUnit> {
     let t = RegularTriangulation::of_spheres(centres, radii);
     let r_max = radii.iter().copied().fold(0.0, f64::max);
     let grid = CentreGrid::new(centres, (2.0 * r_max).max(f64::MIN_POSITIVE));
-    t.tetrahedra()
+    let tetrahedra: Vec<(u32, [u32; 4])> = t.tetrahedra().collect();
+    tetrahedra
+        .into_par_iter()
         .map(|(cell, v)| {
             let mut particles = v;
             particles.sort_unstable();

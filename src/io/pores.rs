@@ -43,7 +43,16 @@ pub struct PsdTime {
     pub time_s: f64,
 }
 
-/// Writes `pores/` and `maps/` under `dir`. `psd_times` picks the distributions (the record
+/// Empties (or creates) an output subdirectory of ours, so that files of an earlier run
+/// written with `--force` do not mix with this one's.
+pub fn clear_dir(dir: &Path) -> Result<()> {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).map_err(|e| Error::io("clear", dir, e))?;
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io("create", dir, e))
+}
+
+/// Writes `pores/` and `maps/` under `dir` (both emptied first). `psd_times` picks the distributions (the record
 /// nearest each time is used); `notes` go into each CSV's comment header.
 pub fn write_pore_study(
     dir: &Path,
@@ -52,7 +61,8 @@ pub fn write_pore_study(
     notes: &[String],
 ) -> Result<()> {
     let pores = dir.join("pores");
-    std::fs::create_dir_all(&pores).map_err(|e| Error::io("create", &pores, e))?;
+    clear_dir(&pores)?;
+    clear_dir(&dir.join("maps"))?;
     let spec = &study.spec;
     let size_name = match spec.pore_size {
         crate::analysis::units::PoreSize::PoreBody => "pore-body diameter",
@@ -88,13 +98,12 @@ pub fn write_pore_study(
         ]);
     }
     series.write(&pores.join("pore_series.csv"), &comment)?;
-    let line = |k: usize| -> Vec<(f64, f64)> {
-        study
-            .records
+    let line = |name: &str| -> Vec<(f64, f64)> {
+        let k = PORE_COLUMNS
             .iter()
-            .zip(&series.rows)
-            .map(|(r, row)| (r.time_s, row[k]))
-            .collect()
+            .position(|&c| c == name)
+            .expect("a column");
+        series.rows.iter().map(|row| (row[0], row[k])).collect()
     };
     Plot::new(
         "Mean pore size of the wetted and dry domains",
@@ -102,9 +111,9 @@ pub fn write_pore_study(
         format!("mean {size_name} (µm)"),
     )
     .legend_at(Corner::BottomRight)
-    .line_with_markers("whole tablet", line(9))
-    .line_with_markers("wetted (behind the front)", line(10))
-    .line_with_markers("dry (ahead of the front)", line(11))
+    .line_with_markers("whole tablet", line("mean_diameter_um"))
+    .line_with_markers("wetted (behind the front)", line("mean_diameter_wetted_um"))
+    .line_with_markers("dry (ahead of the front)", line("mean_diameter_dry_um"))
     .write(&pores.join("mean_pore_size.svg"))?;
 
     // Pore-size distributions.
@@ -239,7 +248,6 @@ pub fn write_pore_study(
     // Cumulative porosity maps.
     if !study.maps.is_empty() {
         let maps_dir = dir.join("maps");
-        std::fs::create_dir_all(&maps_dir).map_err(|e| Error::io("create", &maps_dir, e))?;
         for (_, t, m) in &study.maps {
             for (axis, map) in [("x", &m.along_x), ("y", &m.along_y), ("z", &m.along_z)] {
                 let stem = format!("t{t:07.3}s_along_{axis}");

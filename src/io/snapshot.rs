@@ -16,6 +16,10 @@ use crate::protocol::disintegration::Snapshot;
 /// First line of a snapshot file.
 pub const MAGIC: &str = "# tabletdem snapshot 1";
 
+/// Largest tablet radius and height a snapshot may give (m): far beyond any tablet, small
+/// enough that the voxel regions of the analysis stay finite.
+pub const MAX_EXTENT_M: f64 = 0.1;
+
 /// The metadata keys, in file order.
 const KEYS: [&str; 6] = [
     "time_s",
@@ -149,7 +153,13 @@ pub fn parse_snapshot(text: &str, origin: &str) -> Result<Snapshot> {
         meta[3].unwrap_or_else(|| radial_extent_quantile(&pos, &radius, DVec2::ZERO, 0.99));
     let top = meta[2].unwrap_or_else(|| {
         let mean_d = 2.0 * radius.iter().sum::<f64>() / radius.len() as f64;
-        base + top_surface_height(
+        let highest = pos
+            .iter()
+            .zip(&radius)
+            .map(|(p, r)| p.z + r)
+            .fold(f64::NEG_INFINITY, f64::max);
+        // Too few spheres for a grid cell near the axis: the highest sphere top.
+        top_surface_height(
             &pos,
             &radius,
             DVec2::ZERO,
@@ -157,8 +167,20 @@ pub fn parse_snapshot(text: &str, origin: &str) -> Result<Snapshot> {
             2.0 * mean_d,
             base,
         )
-        .unwrap_or(0.0)
+        .map_or(highest, |h| base + h)
     });
+    if top.is_nan() || top <= base {
+        return Err(err(format!(
+            "top_z_m = {top:e} must be above base_z_m = {base:e}"
+        )));
+    }
+    if !(radius_m > 0.0 && radius_m <= MAX_EXTENT_M && top - base <= MAX_EXTENT_M) {
+        return Err(err(format!(
+            "radius_m = {radius_m:e}, height {:e} m: the tablet must have a radius > 0 and \
+             both at most {MAX_EXTENT_M} m",
+            top - base
+        )));
+    }
     Ok(Snapshot {
         time_s: meta[0].unwrap_or(0.0),
         wetted: vec![false; pos.len()],
@@ -244,6 +266,14 @@ mod tests {
                 "expected `# key = value`",
             ),
             (good.replace("\n1,", "\n5,"), "id 5 where 1 was expected"),
+            (
+                good.replace("# top_z_m = 8e-5", "# top_z_m = -1e-5"),
+                "must be above base_z_m",
+            ),
+            (
+                good.replace("# radius_m = 4e-5", "# radius_m = 0e0"),
+                "radius > 0",
+            ),
         ];
         for (text, want) in cases {
             let e = parse_snapshot(&text, "s.csv").unwrap_err().to_string();

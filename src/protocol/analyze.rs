@@ -67,7 +67,7 @@ pub fn write_run_analysis(
     };
     write_pore_study(dir, study, &run_psd_times(out, &study.spec), notes)?;
     let snaps = dir.join(SNAPSHOT_DIR);
-    std::fs::create_dir_all(&snaps).map_err(|e| Error::io("create", &snaps, e))?;
+    crate::io::pores::clear_dir(&snaps)?;
     for s in &out.snapshots {
         write_snapshot(&snaps.join(snapshot_name(s.time_s)), s, material_names)?;
     }
@@ -150,8 +150,8 @@ pub fn analyze(opts: &AnalyzeOptions) -> Result<AnalyzeSummary> {
     };
     let (spec, voxel) = match opts.config.as_ref().or(run_config.as_ref()) {
         Some(path) => {
-            let cfg = Config::from_file(path)?;
-            cfg.analysis.check()?;
+            let setup = Config::from_file(path)?.validate()?;
+            let cfg = setup.config;
             (cfg.analysis, cfg.numerics.porosity_voxel_m)
         }
         None => (
@@ -160,11 +160,26 @@ pub fn analyze(opts: &AnalyzeOptions) -> Result<AnalyzeSummary> {
         ),
     };
     // Read everything before writing anything.
-    let mut snapshots: Vec<Snapshot> = files
+    let mut read: Vec<(PathBuf, Snapshot)> = files
         .iter()
-        .map(|f| read_snapshot(f))
+        .map(|f| read_snapshot(f).map(|s| (f.clone(), s)))
         .collect::<Result<_>>()?;
-    snapshots.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    read.sort_by(|a, b| a.1.time_s.total_cmp(&b.1.time_s));
+    if let Some((f, s)) = read
+        .iter()
+        .find(|(_, s)| s.pos.len() != read[0].1.pos.len())
+    {
+        return Err(Error::Packing {
+            path: f.display().to_string(),
+            message: format!(
+                "{} spheres, but {} has {}: the snapshots of one analysis must be of one tablet",
+                s.pos.len(),
+                read[0].0.display(),
+                read[0].1.pos.len()
+            ),
+        });
+    }
+    let (files, snapshots): (Vec<PathBuf>, Vec<Snapshot>) = read.into_iter().unzip();
     let output = opts.output.clone().unwrap_or(default_out);
     check_output_dir(&output, opts.force)?;
     let device = Device::open(opts.backend)?;
