@@ -8,7 +8,9 @@ use clap::{Args, Parser, Subcommand};
 use tabletdem::config::{Config, Setup};
 use tabletdem::engine::{Backend, Device};
 use tabletdem::io::packing::write_packing;
+use tabletdem::io::profile::read_profile;
 use tabletdem::protocol::analyze::{analyze, AnalyzeOptions};
+use tabletdem::protocol::calibrate::{run_calibration, CalibrateOptions, Goal, OneTargetFit};
 use tabletdem::protocol::packing::{generate_packing, to_packed};
 use tabletdem::protocol::run::{dt_warning, run_compaction, RunOptions, RunSummary, Stages};
 use tabletdem::{Error, Result};
@@ -78,6 +80,32 @@ enum Command {
         /// Engine for the porosity maps: `auto`, `gpu` or `cpu` (same maps, bit for bit).
         #[arg(long, value_enum, default_value_t = Backend::Auto)]
         backend: Backend,
+    },
+    /// Calibrate [contact] k1 and kp (SPEC §8): k1 from a measured profile's scaled loading
+    /// curve, then kp to the final porosity; or the final porosity at a peak pressure.
+    Calibrate {
+        /// Configuration file (TOML).
+        config: PathBuf,
+        /// Measured loading profile: CSV `t_s,porosity` or `displacement_m,porosity`.
+        #[arg(long, conflicts_with = "target")]
+        profile: Option<PathBuf>,
+        /// With --profile: the final porosity (after ejection) kp is fitted to.
+        #[arg(long, requires = "profile")]
+        final_porosity: Option<f64>,
+        /// PRESSURE_MPA:POROSITY — the final porosity to reach at that peak pressure.
+        #[arg(long)]
+        target: Vec<tabletdem::protocol::calibrate::Target>,
+        /// With one --target: fit a common scale of k1 and kp (their ratio kept) or kp alone.
+        #[arg(long, value_enum, default_value_t = OneTargetFit::Scale)]
+        fit: OneTargetFit,
+        /// Output directory (default: runs/NAME-calibration-UNIXTIME).
+        #[arg(long)]
+        output: Option<PathBuf>,
+        /// Write into an existing, non-empty output directory.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        common: CommonArgs,
     },
     /// List the GPU adapters wgpu can see, best first, with their limits.
     Devices,
@@ -270,6 +298,79 @@ fn execute(cli: Cli) -> Result<()> {
                 ),
                 Err(why) => println!("  swelling: not runnable ({why})"),
             }
+            Ok(())
+        }
+        Command::Calibrate {
+            config,
+            profile,
+            final_porosity,
+            target,
+            fit,
+            output,
+            force,
+            common,
+        } => {
+            threads(common.threads)?;
+            let setup = load(Some(&config), common.seed)?;
+            let goal = match profile {
+                Some(path) => {
+                    let Some(final_porosity) = final_porosity else {
+                        return Err(Error::invalid(
+                            "--final-porosity",
+                            "unset",
+                            "--profile needs the measured final porosity (after ejection) \
+                             that kp is fitted to",
+                        ));
+                    };
+                    let profile = read_profile(&path)?;
+                    if !(0.0..1.0).contains(&final_porosity) {
+                        return Err(Error::invalid(
+                            "--final-porosity",
+                            final_porosity,
+                            "must be a fraction in [0, 1)",
+                        ));
+                    }
+                    Goal::Profile {
+                        profile,
+                        final_porosity,
+                    }
+                }
+                None if target.is_empty() => {
+                    return Err(Error::invalid(
+                        "--profile/--target",
+                        "neither",
+                        "give a measured profile or at least one PRESSURE_MPA:POROSITY target",
+                    ))
+                }
+                None => Goal::Targets {
+                    targets: target,
+                    one: fit,
+                },
+            };
+            let output = output
+                .unwrap_or_else(|| default_output(&format!("{}-calibration", setup.config.name)));
+            let opts = CalibrateOptions {
+                output: output.clone(),
+                force,
+                progress: !common.quiet,
+                backend: common.backend,
+            };
+            let cal = run_calibration(&setup, &goal, &opts)?;
+            println!(
+                "calibrated: k1 = {:.0} N/m, kp = {:.0} N/m (final porosity {:.4}, target {:.4}{}); \
+                 {} candidates; outputs in {}",
+                cal.k1_n_per_m,
+                cal.kp_n_per_m,
+                cal.final_porosity,
+                cal.target_porosity,
+                if cal.rmse.is_finite() {
+                    format!(", scaled-profile RMSE {:.4}", cal.rmse)
+                } else {
+                    String::new()
+                },
+                cal.candidates.len(),
+                output.display()
+            );
             Ok(())
         }
         Command::Analyze {

@@ -4,6 +4,7 @@
 pub mod image;
 pub mod packing;
 pub mod pores;
+pub mod profile;
 pub mod series;
 pub mod snapshot;
 pub mod svg;

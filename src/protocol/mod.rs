@@ -2,6 +2,7 @@
 //! ejection, and the whole-run driver that writes the outputs.
 
 pub mod analyze;
+pub mod calibrate;
 pub mod compaction;
 pub mod disintegration;
 pub mod packing;
