@@ -13,6 +13,15 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
+/// The text of an input file; `action` names the read in errors ("read packing", …).
+pub fn read_text(path: &Path, action: &'static str) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(action, path, e))?;
+    String::from_utf8(bytes).map_err(|_| Error::Packing {
+        path: path.display().to_string(),
+        message: "not UTF-8 text".into(),
+    })
+}
+
 /// Writes `bytes` to `path` atomically (temporary file in the same directory, then rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = temp_path(path);

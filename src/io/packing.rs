@@ -122,11 +122,7 @@ pub fn parse_packing(text: &str, origin: &str) -> Result<Vec<PackedSphere>> {
 
 /// Reads a packing CSV file.
 pub fn read_packing(path: &Path) -> Result<Vec<PackedSphere>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io("read packing", path, e))?;
-    let text = String::from_utf8(bytes).map_err(|_| Error::Packing {
-        path: path.display().to_string(),
-        message: "not UTF-8 text".into(),
-    })?;
+    let text = super::read_text(path, "read packing")?;
     parse_packing(&text, &path.display().to_string())
 }
 

@@ -118,11 +118,7 @@ pub fn parse_profile(text: &str, origin: &str) -> Result<MeasuredProfile> {
 
 /// Reads a profile CSV file.
 pub fn read_profile(path: &Path) -> Result<MeasuredProfile> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io("read profile", path, e))?;
-    let text = String::from_utf8(bytes).map_err(|_| Error::Packing {
-        path: path.display().to_string(),
-        message: "not UTF-8 text".into(),
-    })?;
+    let text = super::read_text(path, "read profile")?;
     parse_profile(&text, &path.display().to_string())
 }
 

@@ -197,11 +197,7 @@ pub fn parse_snapshot(text: &str, origin: &str) -> Result<Snapshot> {
 
 /// Reads a snapshot or packing file.
 pub fn read_snapshot(path: &Path) -> Result<Snapshot> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io("read snapshot", path, e))?;
-    let text = String::from_utf8(bytes).map_err(|_| Error::Packing {
-        path: path.display().to_string(),
-        message: "not UTF-8 text".into(),
-    })?;
+    let text = super::read_text(path, "read snapshot")?;
     parse_snapshot(&text, &path.display().to_string())
 }
 

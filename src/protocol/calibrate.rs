@@ -43,7 +43,7 @@ pub const MAX_BISECTIONS: usize = 12;
 /// One simulated candidate.
 #[derive(Debug, Clone, Serialize)]
 pub struct Candidate {
-    /// Which search made it: `k1_grid`, `k1_refine`, `kp`, `scale`.
+    /// Which search made it: `k1_grid`, `k1_refine`, `k1_vertex`, `kp`, `scale`.
     pub stage: &'static str,
     pub k1_n_per_m: f64,
     pub kp_n_per_m: f64,
@@ -403,6 +403,40 @@ impl<'a> Calibrator<'a> {
     }
 }
 
+/// The minimum in log k1 of the parabola through the mean square errors of the best of the
+/// `refine` candidates and its two neighbours, when it has neighbours on both sides and the
+/// parabola opens upwards.
+fn parabola_vertex(candidates: &[Candidate], refine: &[f64]) -> Option<f64> {
+    let mse = |k1: f64| {
+        candidates
+            .iter()
+            .find(|c| c.k1_n_per_m == k1)
+            .map(|c| c.rmse * c.rmse)
+            .filter(|m| m.is_finite())
+    };
+    let best = (0..refine.len()).min_by(|&a, &b| {
+        let (x, y) = (mse(refine[a]), mse(refine[b]));
+        x.unwrap_or(f64::INFINITY)
+            .total_cmp(&y.unwrap_or(f64::INFINITY))
+    })?;
+    if best == 0 || best + 1 >= refine.len() {
+        return None;
+    }
+    let (f0, f1, f2) = (
+        mse(refine[best - 1])?,
+        mse(refine[best])?,
+        mse(refine[best + 1])?,
+    );
+    let curvature = f0 - 2.0 * f1 + f2;
+    if curvature <= 0.0 {
+        return None;
+    }
+    // Equal spacing h in log k1: the vertex is h·(f0 − f2)/(2·curvature) from the middle.
+    let h = (refine[best + 1] / refine[best]).ln();
+    let offset = (h * (f0 - f2) / (2.0 * curvature)).clamp(-h, h);
+    Some(refine[best] * offset.exp())
+}
+
 /// Refuses goals the calibration cannot pursue (before any packing is made).
 pub fn check_goal(goal: &Goal) -> Result<()> {
     match goal {
@@ -469,6 +503,18 @@ pub fn calibrate(
                 .map(|&k1| (k1, ratio * k1, pressure))
                 .collect();
             cal.round("k1_refine", &params, Some(&measured), profile.axis)?;
+            // The vertex of the parabola through the mean square errors of the best refined
+            // k1 and its neighbours (in log k1): the MSE is smooth near its minimum where the
+            // RMSE has a kink, and the grid's spacing (~19%) would otherwise bound the
+            // accuracy of k1.
+            if let Some(k1) = parabola_vertex(&cal.candidates, &refine) {
+                cal.round(
+                    "k1_vertex",
+                    &[(k1, ratio * k1, pressure)],
+                    Some(&measured),
+                    profile.axis,
+                )?;
+            }
             let chosen = cal
                 .candidates
                 .iter()
@@ -716,6 +762,31 @@ mod tests {
         assert!((t[4].0 - 4e-4).abs() < 1e-15 && (t[4].1 - 0.44).abs() < 1e-15);
         let d = loading_curve(&s, ProfileAxis::Displacement);
         assert!((d[4].0 - 4e-5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_parabola_through_three_errors_finds_the_minimum_between_grid_points() {
+        // MSE = (ln k1 − ln 8000)² sampled on a 19% grid: the vertex is 8000 exactly.
+        let refine: Vec<f64> = (0..5).map(|i| 4906.0 * 1.19f64.powi(i)).collect();
+        let candidates: Vec<Candidate> = refine
+            .iter()
+            .map(|&k1| Candidate {
+                stage: "k1_refine",
+                k1_n_per_m: k1,
+                kp_n_per_m: 14.0 * k1,
+                rmse: (k1 / 8000.0).ln().abs(),
+                final_porosity: 0.2,
+                peak_pressure_mpa: 100.0,
+                dt_s: 1e-7,
+                failed: None,
+            })
+            .collect();
+        let k1 = parabola_vertex(&candidates, &refine).unwrap();
+        assert!((k1 - 8000.0).abs() < 1e-6, "{k1}");
+        // The best at the end of the refinement has no neighbour on one side.
+        let mut edge = candidates.clone();
+        edge[4].rmse = 0.0;
+        assert!(parabola_vertex(&edge, &refine).is_none());
     }
 
     #[test]
