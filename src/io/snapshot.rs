@@ -183,7 +183,6 @@ pub fn parse_snapshot(text: &str, origin: &str) -> Result<Snapshot> {
     }
     Ok(Snapshot {
         time_s: meta[0].unwrap_or(0.0),
-        wetted: vec![false; pos.len()],
         pos,
         radius,
         material,
@@ -212,7 +211,6 @@ mod tests {
             pos: vec![DVec3::new(1e-5, 2e-5, 3e-5), DVec3::new(-1e-5, 0.0, 5e-5)],
             radius: vec![2e-5, 3e-5],
             material: vec![0, 1],
-            wetted: vec![false; 2],
             base_z_m: 0.0,
             top_z_m: 8e-5,
             radius_m: 4e-5,

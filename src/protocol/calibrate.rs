@@ -319,7 +319,9 @@ impl<'a> Calibrator<'a> {
 
     /// Bracketing search on log(s) for the factor s with final porosity `target`, where a
     /// candidate is `make(s)`; `s` starts from the bracket [lo, hi], widened ×4 while the
-    /// target lies outside it.
+    /// target lies outside it. Candidates are scored against `measured` when given; the
+    /// best comes back with its scaled loading curve.
+    #[allow(clippy::too_many_arguments)]
     fn bracket(
         &mut self,
         stage: &'static str,
@@ -327,27 +329,22 @@ impl<'a> Calibrator<'a> {
         pressure: f64,
         (mut lo, mut hi): (f64, f64),
         make: &dyn Fn(f64) -> (f64, f64),
-    ) -> Result<Candidate> {
-        let eval = |me: &mut Self, s: f64| -> Result<Candidate> {
+        measured: Option<&[(f64, f64)]>,
+        axis: ProfileAxis,
+    ) -> Result<Simulated> {
+        let param = |s: f64| {
             let (k1, kp) = make(s);
-            Ok(me
-                .round(stage, &[(k1, kp, pressure)], None, ProfileAxis::Time)?
-                .remove(0)
-                .0)
+            (k1, kp, pressure)
         };
-        let both = self.round(
-            stage,
-            &[
-                (make(lo).0, make(lo).1, pressure),
-                (make(hi).0, make(hi).1, pressure),
-            ],
-            None,
-            ProfileAxis::Time,
-        )?;
-        let (mut c_lo, mut c_hi) = (both[0].0.clone(), both[1].0.clone());
+        let eval = |me: &mut Self, s: f64| -> Result<Simulated> {
+            Ok(me.round(stage, &[param(s)], measured, axis)?.remove(0))
+        };
+        let mut both = self.round(stage, &[param(lo), param(hi)], measured, axis)?;
+        let (mut c_hi, mut c_lo) = (both.pop().expect("two"), both.pop().expect("two"));
         // Stiffer contacts leave a more porous tablet; the search needs the sign only.
-        let sign = (c_hi.final_porosity - c_lo.final_porosity).signum();
-        let side = |c: &Candidate| (c.final_porosity - target) * sign;
+        let sign = (c_hi.0.final_porosity - c_lo.0.final_porosity).signum();
+        let side = |c: &Simulated| (c.0.final_porosity - target) * sign;
+        let miss = |c: &Simulated| (c.0.final_porosity - target).abs();
         for _ in 0..4 {
             if side(&c_lo) <= 0.0 && side(&c_hi) >= 0.0 {
                 break;
@@ -361,30 +358,33 @@ impl<'a> Calibrator<'a> {
             }
         }
         if !(side(&c_lo) <= 0.0 && side(&c_hi) >= 0.0) {
+            let (l, h) = (&c_lo.0, &c_hi.0);
             return Err(Error::Run(format!(
                 "no stiffness between the candidates reaches porosity {target}: final porosity \
                  {:.4} at k1 = {:.0}, kp = {:.0} and {:.4} at k1 = {:.0}, kp = {:.0}",
-                c_lo.final_porosity,
-                c_lo.k1_n_per_m,
-                c_lo.kp_n_per_m,
-                c_hi.final_porosity,
-                c_hi.k1_n_per_m,
-                c_hi.kp_n_per_m
+                l.final_porosity,
+                l.k1_n_per_m,
+                l.kp_n_per_m,
+                h.final_porosity,
+                h.k1_n_per_m,
+                h.kp_n_per_m
             )));
         }
-        let mut best =
-            if (c_lo.final_porosity - target).abs() < (c_hi.final_porosity - target).abs() {
-                c_lo.clone()
-            } else {
-                c_hi.clone()
-            };
+        let mut best = if miss(&c_lo) < miss(&c_hi) {
+            c_lo.clone()
+        } else {
+            c_hi.clone()
+        };
         for _ in 0..MAX_BISECTIONS {
-            if (best.final_porosity - target).abs() <= POROSITY_TOLERANCE {
+            if miss(&best) <= POROSITY_TOLERANCE {
                 break;
             }
             // Interpolate in log s on the porosity (regula falsi), kept inside the bracket.
             let (a, b) = (lo.ln(), hi.ln());
-            let (fa, fb) = (c_lo.final_porosity - target, c_hi.final_porosity - target);
+            let (fa, fb) = (
+                c_lo.0.final_porosity - target,
+                c_hi.0.final_porosity - target,
+            );
             let t = if fb != fa { -fa / (fb - fa) } else { 0.5 };
             let mid = (a + t.clamp(0.1, 0.9) * (b - a)).exp();
             let c = eval(self, mid)?;
@@ -395,7 +395,7 @@ impl<'a> Calibrator<'a> {
                 hi = mid;
                 c_hi = c.clone();
             }
-            if (c.final_porosity - target).abs() < (best.final_porosity - target).abs() {
+            if miss(&c) < miss(&best) {
                 best = c;
             }
         }
@@ -523,29 +523,23 @@ pub fn calibrate(
                 .clone();
             let k1 = chosen.k1_n_per_m;
             // kp at that k1, bracketing the target final porosity (kp > k1 always).
-            let kp_fit = cal.bracket(
+            let (fit, curve) = cal.bracket(
                 "kp",
                 *final_porosity,
                 pressure,
                 ((ratio * 0.5).max(1.5), ratio * 2.0),
                 &|s| (k1, s.max(KP_OVER_K1_MIN) * k1),
+                Some(&measured),
+                profile.axis,
             )?;
-            let setup_curve = {
-                let mut c = config.clone();
-                c.compaction.target_pressure_mpa = pressure;
-                let s = with_stiffness(&c, k1, kp_fit.kp_n_per_m)?;
-                let out = compact(&s, packing.clone(), device, false)?;
-                scaled(&loading_curve(&out.series, profile.axis))
-            };
-            let rmse = scaled_rmse(&measured, &setup_curve);
             Ok(Calibration {
                 k1_n_per_m: k1,
-                kp_n_per_m: kp_fit.kp_n_per_m,
-                rmse,
-                final_porosity: kp_fit.final_porosity,
+                kp_n_per_m: fit.kp_n_per_m,
+                rmse: fit.rmse,
+                final_porosity: fit.final_porosity,
                 target_porosity: *final_porosity,
                 measured_scaled: measured,
-                simulated_scaled: setup_curve,
+                simulated_scaled: curve,
                 candidates: cal.candidates,
                 backend: device.kind(),
             })
@@ -553,13 +547,15 @@ pub fn calibrate(
         Goal::Targets { targets, one } => {
             check_goal(goal)?;
             let first = targets[0];
-            let fit = match one {
+            let (fit, _) = match one {
                 OneTargetFit::Scale => cal.bracket(
                     "scale",
                     first.porosity,
                     first.pressure_mpa,
                     (0.5, 2.0),
                     &|s| (s * k1_0, s * kp_0),
+                    None,
+                    ProfileAxis::Time,
                 )?,
                 OneTargetFit::Kp => cal.bracket(
                     "kp",
@@ -567,6 +563,8 @@ pub fn calibrate(
                     first.pressure_mpa,
                     (((kp_0 / k1_0) * 0.5).max(1.5), (kp_0 / k1_0) * 2.0),
                     &|s| (k1_0, s.max(KP_OVER_K1_MIN) * k1_0),
+                    None,
+                    ProfileAxis::Time,
                 )?,
             };
             Ok(Calibration {

@@ -102,7 +102,6 @@ pub struct Snapshot {
     pub pos: Vec<DVec3>,
     pub radius: Vec<f64>,
     pub material: Vec<u32>,
-    pub wetted: Vec<bool>,
     pub base_z_m: f64,
     pub top_z_m: f64,
     pub radius_m: f64,
@@ -247,7 +246,6 @@ pub fn disintegrate(
             pos: sim.particles.pos.clone(),
             radius: sim.particles.radius.clone(),
             material: sim.particles.material.clone(),
-            wetted: sim.particles.wetted.clone(),
             base_z_m: base,
             top_z_m: top0,
             radius_m: r0_tablet,
@@ -324,25 +322,33 @@ pub fn disintegrate(
         if let Some(study) = &mut study {
             if outputs.is_multiple_of(analysis.every_outputs) || last {
                 let previous = study.records.last().map_or(0.0, |r| r.time_s);
-                let snap = Snapshot {
+                let state = TabletState {
                     time_s: t,
-                    pos: p.pos.clone(),
-                    radius: p.radius.clone(),
-                    material: p.material.clone(),
-                    wetted: p.wetted.clone(),
+                    centres: &p.pos,
+                    radii: &p.radius,
                     base_z_m: base,
                     top_z_m: base + height,
                     radius_m: radius,
                     front_z_m: Some(front_z),
                     front_depth_m: depth,
                 };
-                let record = study.observe(&snap.state(), &mut maps)?;
+                let record = study.observe(&state, &mut maps)?;
                 analysed = Some((record.porosity, record.porosity_wetted));
                 let wanted = snapshot_times
                     .iter()
                     .any(|&w| t >= w - 1e-9 && previous < w - 1e-9);
                 if wanted || last {
-                    snapshots.push(snap);
+                    snapshots.push(Snapshot {
+                        time_s: t,
+                        pos: p.pos.clone(),
+                        radius: p.radius.clone(),
+                        material: p.material.clone(),
+                        base_z_m: base,
+                        top_z_m: base + height,
+                        radius_m: radius,
+                        front_z_m: Some(front_z),
+                        front_depth_m: depth,
+                    });
                 }
             }
         }
