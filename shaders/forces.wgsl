@@ -1,4 +1,4 @@
-// Stage 3, forces: one invocation per particle gathers over its CSR row and the walls. Each
+// Stage 3, forces: one invocation per particle gathers over its CSR row and its tablet's walls. Each
 // pair is evaluated in canonical order (smaller id as body a), so both copies of a contact
 // compute bitwise-identical forces and histories: no atomics (SPEC §11). The twin of
 // engine::cpu::forces. Needs types.wgsl, ds.wgsl, luding.wgsl, contact.wgsl.
@@ -14,7 +14,7 @@
 @group(0) @binding(8) var<storage, read_write> wall_hist: array<Entry>;
 @group(0) @binding(9) var<storage, read> pairs: array<PairParams>;
 @group(0) @binding(10) var<storage, read> wall_pairs: array<PairParams>;
-@group(0) @binding(11) var<storage, read> walls: array<Wall, 3>;
+@group(0) @binding(11) var<storage, read> walls: array<Wall>;
 @group(0) @binding(12) var<storage, read_write> force: array<vec4<f32>>;
 @group(0) @binding(13) var<storage, read_write> torque: array<vec4<f32>>;
 @group(0) @binding(14) var<storage, read_write> wall_force: array<vec4<f32>>;
@@ -68,9 +68,11 @@ fn forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     let own = body(i);
+    let first_wall = 3u * tablet_of(info[i].y, params.materials_per_tablet);
     for (var w = 0u; w < 3u; w = w + 1u) {
         var e = wall_hist[3u * i + w];
-        let o = wall_overlap(walls[w], pos_hi[i].xyz, pos_lo[i].xyz, own.radius);
+        let wall = walls[first_wall + w];
+        let o = wall_overlap(wall, pos_hi[i].xyz, pos_lo[i].xyz, own.radius);
         var reaction = vec3<f32>(0.0);
         if (o.w < 0.0) {
             if (e.in_contact != 0u) {
@@ -78,8 +80,8 @@ fn forces(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         } else {
             var wv = vec3<f32>(0.0);
-            if (walls[w].shape != 2u) {
-                wv = vec3<f32>(0.0, 0.0, walls[w].velocity);
+            if (wall.shape != 2u) {
+                wv = vec3<f32>(0.0, 0.0, wall.velocity);
             }
             let c = wall_contact(o.w, o.xyz, own, wv, wall_pairs[info[i].y], params.wall_law, &e, params.dt, params.contact_point);
             f = f + c.force;

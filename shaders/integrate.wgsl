@@ -1,5 +1,5 @@
 // Stage 4, integrate: leapfrog with rotation, Cundall local damping, background drag and
-// double-single positions advanced with TwoSum; invocation 0 also moves the walls. The twin
+// double-single positions advanced with TwoSum; invocation 0 also moves the walls (of every tablet of a batch). The twin
 // of engine::cpu::integrate. Needs types.wgsl, ds.wgsl.
 
 @group(0) @binding(0) var<uniform> params: StepParams;
@@ -9,7 +9,7 @@
 @group(0) @binding(4) var<storage, read_write> omega: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read> force: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read> torque: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read_write> walls: array<Wall, 3>;
+@group(0) @binding(7) var<storage, read_write> walls: array<Wall>;
 
 // F·(1 − λ·sign(F·v)) per component.
 fn local_damping(f: vec3<f32>, v: vec3<f32>, lambda: f32) -> vec3<f32> {
@@ -23,7 +23,7 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     ds_one = params.one;
     let dt = params.dt;
     if (i == 0u) {
-        for (var w = 0u; w < 3u; w = w + 1u) {
+        for (var w = 0u; w < 3u * params.n_tablets; w = w + 1u) {
             let p = ds_add_f32(vec2<f32>(walls[w].position, walls[w].position_lo), walls[w].velocity * dt);
             walls[w].position = p.x;
             walls[w].position_lo = p.y;

@@ -23,6 +23,7 @@
 @group(0) @binding(12) var<storage, read_write> args: array<u32>;
 @group(0) @binding(13) var<storage, read_write> ref_hi: array<vec4<f32>>;
 @group(0) @binding(14) var<storage, read_write> ref_lo: array<vec4<f32>>;
+@group(0) @binding(15) var<storage, read> info: array<vec2<u32>>;     // id, material
 
 // Inserts partner j into the sorted list of `count` partners at `base`.
 fn insert_sorted(base: u32, count: u32, j: u32) {
@@ -46,6 +47,8 @@ fn gather(i: u32, fill: bool, base: u32) -> u32 {
     let hi = pos_hi[i];
     let lo = pos_lo[i].xyz;
     let c = cell_coords(hi.xyz);
+    // The tablets of a batch share the space; only partners of the same tablet count.
+    let tablet = tablet_of(info[i].y, params.materials_per_tablet);
     var count = 0u;
     for (var dz = -1; dz <= 1; dz = dz + 1) {
         for (var dy = -1; dy <= 1; dy = dy + 1) {
@@ -57,7 +60,7 @@ fn gather(i: u32, fill: bool, base: u32) -> u32 {
                 let cell = cell_index(q);
                 for (var s = cell_start[cell]; s < cell_start[cell + 1u]; s = s + 1u) {
                     let j = sorted[s];
-                    if (j == i) {
+                    if (j == i || tablet_of(info[j].y, params.materials_per_tablet) != tablet) {
                         continue;
                     }
                     let d = (pos_hi[j].xyz - hi.xyz) + (pos_lo[j].xyz - lo);

@@ -1,7 +1,9 @@
 // Stage 5, reduce: wall forces, wall contact counts, the die's radial force and the largest
 // displacement since the last neighbour build, in two passes with a fixed summation order
 // (per-workgroup tree, then one workgroup over the partials): deterministic, no float
-// atomics. The twin of engine::cpu::reduce and max_displacement. Needs types.wgsl.
+// atomics. In a batch each tablet is reduced on its own: its workgroups cover only its
+// particles, in the order of the tablet run alone, and reduce_final runs one workgroup per
+// tablet. The twin of engine::cpu::reduce and max_displacement. Needs types.wgsl.
 
 @group(0) @binding(0) var<uniform> params: StepParams;
 @group(0) @binding(1) var<storage, read> wall_force: array<vec4<f32>>;
@@ -10,7 +12,8 @@
 @group(0) @binding(4) var<storage, read> ref_hi: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read> ref_lo: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read_write> partials: array<Reduction>;
-@group(0) @binding(7) var<storage, read_write> result: array<Reduction, 1>;
+@group(0) @binding(7) var<storage, read_write> result: array<Reduction>;
+@group(0) @binding(8) var<storage, read> tablets: array<TabletRange>;
 
 var<workgroup> scratch: array<Reduction, 64>;
 
@@ -40,10 +43,19 @@ fn tree(t: u32) {
 }
 
 @compute @workgroup_size(64)
-fn reduce_partials(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
-    let i = gid.x;
+fn reduce_partials(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    // The tablet whose workgroups include this one (tablets are few: a linear search).
+    var b = 0u;
+    for (var k = 1u; k < params.n_tablets; k = k + 1u) {
+        if (wid.x >= tablets[k].first_group) {
+            b = k;
+        }
+    }
+    let range = tablets[b];
+    let local = (wid.x - range.first_group) * 64u + lid.x;
+    let i = range.first + local;
     var r = zero_reduction();
-    if (i < params.n_particles) {
+    if (wid.x < range.first_group + range.groups && local < range.count) {
         for (var w = 0u; w < 3u; w = w + 1u) {
             let f = wall_force[3u * i + w].xyz;
             var touching = 0.0;
@@ -64,16 +76,17 @@ fn reduce_partials(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(local
     }
 }
 
+// One workgroup per tablet: the tablet's partials in a fixed order.
 @compute @workgroup_size(64)
-fn reduce_final(@builtin(local_invocation_id) lid: vec3<u32>) {
-    let groups = (params.n_particles + 63u) / 64u;
+fn reduce_final(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let range = tablets[wid.x];
     var r = zero_reduction();
-    for (var g = lid.x; g < groups; g = g + 64u) {
-        r = combine(r, partials[g]);
+    for (var g = lid.x; g < range.groups; g = g + 64u) {
+        r = combine(r, partials[range.first_group + g]);
     }
     scratch[lid.x] = r;
     tree(lid.x);
     if (lid.x == 0u) {
-        result[0] = scratch[0];
+        result[wid.x] = scratch[0];
     }
 }

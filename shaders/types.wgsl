@@ -59,11 +59,30 @@ struct StepParams {
     // 0 radical plane, 1 midpoint.
     contact_point: u32,
     n_particles: u32,
+    // Materials of the pair table: n_tablets × materials_per_tablet (a batch gives each
+    // tablet its own copies of the materials, so its own parameters).
     n_materials: u32,
     // 1.0, for ds_one (see ds.wgsl).
     one: f32,
-    _pad0: u32,
-    _pad1: u32,
+    materials_per_tablet: u32,
+    // Independent tablets in the buffers (a batch, SPEC §11); 1 for a single run.
+    n_tablets: u32,
+}
+
+// The tablet of particle `material` (its global material index); its walls are
+// walls[3 * tablet + k].
+fn tablet_of(material: u32, materials_per_tablet: u32) -> u32 {
+    return material / materials_per_tablet;
+}
+
+// Particles and reduce workgroups of one tablet of a batch (mirrors
+// engine::gpu::layout::GpuTabletRange). A tablet's particles are contiguous, and its
+// reduce workgroups cover only them, so its sums are those of the tablet run alone.
+struct TabletRange {
+    first: u32,
+    count: u32,
+    first_group: u32,
+    groups: u32,
 }
 
 // Per-workgroup partial sums, and the final result (mirrors engine::gpu::layout::GpuReduction).
@@ -95,7 +114,9 @@ struct ListParams {
     _pad1: u32,
 }
 
-// Host-set parameters of the control stage (mirrors engine::gpu::layout::GpuControlParams).
+// Host-set parameters of the control stage (mirrors engine::gpu::layout::GpuControlParams),
+// one per tablet of a batch: the punch fields are the tablet's; the dispatch counts and
+// n_tablets are read from element 0.
 struct ControlParams {
     dt: f32,
     // Die cross-section (m²), target pressure (Pa), planned stroke end (m).
@@ -116,10 +137,13 @@ struct ControlParams {
     blocks_cells: u32,
     blocks_n: u32,
     groups_commit: u32,
-    _pad0: u32,
+    n_tablets: u32,
 }
 
-// Device-side state of the control stage (mirrors engine::gpu::layout::GpuControl).
+// Device-side state of the control stage (mirrors engine::gpu::layout::GpuControl), one per
+// tablet of a batch: phase, phase_start, turn_steps, event, peak_pressure and pressure are
+// the tablet's; step, halted, rebuild, builds, needed and the list-overflow event (4) live
+// in element 0 (the neighbours stage binds element 0 alone).
 struct Control {
     // Steps done.
     step: u32,
@@ -144,7 +168,7 @@ struct Control {
 // Indirect dispatch arguments written by the control stage for the next step, three u32
 // (x, y, z workgroups) per slot; x = 0 skips the dispatch. Halting zeroes every slot.
 const ARG_STEP: u32 = 0u;          // forces, integrate, reduce_partials: groups_n
-const ARG_ONE: u32 = 1u;           // reduce_final: 1
+const ARG_ONE: u32 = 1u;           // reduce_final: n_tablets
 const ARG_CELLS: u32 = 2u;         // bin_clear: groups_cells      (rebuild steps only)
 const ARG_REBUILD_N: u32 = 3u;     // bin_count, bin_scatter, neighbours_count/fill: groups_n
 const ARG_SCAN_CELLS: u32 = 4u;    // scan_blocks, scan_add over the cells: blocks_cells

@@ -285,3 +285,122 @@ fn a_list_that_outgrows_its_buffers_mid_run_grows_without_changing_the_run() {
     assert_eq!(wide.particles.vel, tight.particles.vel);
     assert_eq!(wide.neighbours.entries, tight.neighbours.entries);
 }
+
+/// Four tablets of one packing with their own stiffnesses and targets, for the batch
+/// tests: (k1, kp) N/m and the target pressure (MPa). The stiffnesses stay below the
+/// config's dt limit, so all four share dt (a batch requires it).
+fn batch_setups() -> (
+    Vec<tabletdem::config::Setup>,
+    tabletdem::engine::state::Particles,
+) {
+    use tabletdem::protocol::calibrate::with_stiffness;
+    let s = common::setup(&common::fast_tablet_toml(
+        r#"{ material = "PH101", count = 160 }"#,
+        0.25e-3,
+        "",
+        "",
+    ));
+    let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
+    let setups = [
+        (10_000.0, 140_000.0, 100.0),
+        (8_000.0, 110_000.0, 100.0),
+        (12_000.0, 170_000.0, 60.0),
+        (6_000.0, 84_000.0, 80.0),
+    ]
+    .iter()
+    .map(|&(k1, kp, p)| {
+        let mut c = s.config.clone();
+        c.compaction.target_pressure_mpa = p;
+        let setup = with_stiffness(&c, k1, kp).unwrap();
+        assert_eq!(setup.config.numerics.dt_s, s.config.numerics.dt_s);
+        setup
+    })
+    .collect();
+    (setups, packing)
+}
+
+/// Whether two compactions gave bitwise the same series and final state.
+fn same_run(a: &CompactionOutcome, b: &CompactionOutcome) -> Result<(), String> {
+    for name in [
+        "t_s",
+        "porosity",
+        "pressure_mpa",
+        "upper_punch_z_m",
+        "contacts",
+    ] {
+        let (x, y) = (
+            a.series.column(name).unwrap(),
+            b.series.column(name).unwrap(),
+        );
+        if x.len() != y.len() || x.iter().zip(&y).any(|(p, q)| p.to_bits() != q.to_bits()) {
+            return Err(format!("column {name} differs"));
+        }
+    }
+    if a.sim.particles.pos != b.sim.particles.pos {
+        return Err("final positions differ".into());
+    }
+    Ok(())
+}
+
+#[test]
+fn a_cpu_batch_of_four_tablets_gives_each_tablet_run_alone() {
+    use tabletdem::protocol::compaction::compact_batch;
+    let (setups, packing) = batch_setups();
+    let refs: Vec<_> = setups.iter().collect();
+    let batch = compact_batch(&refs, vec![packing.clone(); 4], &Device::Cpu).unwrap();
+    for (k, (setup, b)) in setups.iter().zip(&batch).enumerate() {
+        let alone = compact(setup, packing.clone(), &Device::Cpu, false).unwrap();
+        let b = b.as_ref().unwrap();
+        same_run(&alone, b).unwrap_or_else(|e| panic!("tablet {k}: {e}"));
+    }
+    // The four differ from each other: the parameters reached each tablet.
+    let peaks: Vec<f64> = batch
+        .iter()
+        .map(|b| b.as_ref().unwrap().summary.after_ejection.porosity)
+        .collect();
+    assert!(
+        peaks.windows(2).all(|w| w[0] != w[1]),
+        "final porosities {peaks:?}"
+    );
+}
+
+/// The GPU batch runs the four tablets in one engine. Each tablet's work is the work of
+/// its run alone in the same order (its own reduce workgroups, its own walls and control,
+/// the neighbour search restricted to its particles; a rebuild decided over the whole
+/// batch changes no contact), so the batch is held to bitwise equality, stricter than the
+/// GPU–CPU parity tolerances.
+#[test]
+fn a_gpu_batch_of_four_tablets_gives_each_tablet_run_alone() {
+    use tabletdem::protocol::compaction::compact_batch;
+    let Some(device) = common::gpu_device() else {
+        return;
+    };
+    let (setups, packing) = batch_setups();
+    // A fifth tablet cannot reach its target: it fails with the error of its run alone,
+    // and the others go on.
+    let mut hopeless = setups[0].clone();
+    hopeless.config.compaction.target_pressure_mpa = 1e5;
+    let mut refs: Vec<_> = setups.iter().collect();
+    refs.push(&hopeless);
+    let batch = compact_batch(&refs, vec![packing.clone(); 5], &device).unwrap();
+    let failed = batch[4].as_ref().err().expect("the hopeless tablet fails");
+    let alone = compact(&hopeless, packing.clone(), &device, false).err();
+    assert_eq!(
+        Some(failed.to_string()),
+        alone.map(|e| e.to_string()),
+        "the failure is the run's own"
+    );
+    assert!(failed.to_string().contains("not reached"), "{failed}");
+    for (k, (setup, b)) in setups.iter().zip(&batch).enumerate() {
+        let alone = compact(setup, packing.clone(), &device, false).unwrap();
+        let b = b.as_ref().unwrap();
+        assert_eq!(b.summary.backend, "gpu");
+        eprintln!(
+            "tablet {k}: peak {:.2} MPa, ejected porosity {:.4} (alone {:.4})",
+            b.summary.peak_pressure_mpa,
+            b.summary.after_ejection.porosity,
+            alone.summary.after_ejection.porosity
+        );
+        same_run(&alone, b).unwrap_or_else(|e| panic!("tablet {k}: {e}"));
+    }
+}

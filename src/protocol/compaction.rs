@@ -222,6 +222,247 @@ enum Ended {
     Ejected(Box<CompactionOutcome>),
 }
 
+/// One tablet's compaction protocol as a state machine, so that one engine or a batch of
+/// tablets in one GPU engine ([`compact_batch`]) drives it the same way: the host loop
+/// advances the engine to the next output or event and hands the protocol the synced
+/// state; the protocol says how the engine must react and records the time series.
+struct Protocol<'s> {
+    setup: &'s Setup,
+    punch: PunchControl,
+    output_every: u64,
+    series: Series,
+    phase: Phase,
+    ejection_start: f64,
+    at_peak: Option<(f64, StagePorosity)>,
+    after_unloading: Option<StagePorosity>,
+    /// Whether the ejected tablet settled before the ejection's time was up.
+    settled: bool,
+    progress: Progress,
+}
+
+/// How the engine reacts to an event the protocol has seen.
+struct Reaction {
+    /// The control state to continue with (the event cleared).
+    control: ControlState,
+    /// Remove the upper punch and the die wall (ejection).
+    eject: bool,
+}
+
+/// The walls after ejection: the upper punch and the die wall removed at once.
+fn eject(w: &mut crate::engine::state::Walls) {
+    w[UPPER_PUNCH].enabled = false;
+    w[UPPER_PUNCH].velocity_m_per_s = 0.0;
+    w[DIE_WALL].enabled = false;
+}
+
+impl<'s> Protocol<'s> {
+    /// The protocol for `packing` and the simulation it starts from (upper punch on the
+    /// packing's top, under force control).
+    fn prepare(
+        setup: &'s Setup,
+        packing: Particles,
+        show_progress: bool,
+    ) -> Result<(Protocol<'s>, Simulation)> {
+        let cfg = &setup.config;
+        let die_r = cfg.die.radius_m;
+        let area = PI * die_r * die_r;
+        let dt = cfg.numerics.dt_s;
+        let r_min = packing.radius.iter().copied().fold(f64::INFINITY, f64::min);
+        let top = packing
+            .pos
+            .iter()
+            .zip(&packing.radius)
+            .map(|(p, r)| p.z + r)
+            .fold(0.0, f64::max);
+        // The planned stroke ends below the height of the sphere volume spread over the
+        // die (overlaps let the punch pass it); the force control turns the punch before
+        // the end.
+        let stroke_end =
+            cfg.compaction.stroke_end_over_dense_height * packing.sphere_volume_m3() / area;
+        if top <= stroke_end {
+            return Err(Error::Run(format!(
+                "packing top {top:e} m is not above the planned stroke end {stroke_end:e} m"
+            )));
+        }
+        let profile = PunchProfile {
+            kind: cfg.compaction.profile,
+            mean_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
+            stroke_time_s: (top - stroke_end) / cfg.compaction.mean_speed_m_per_s,
+        };
+        let punch = PunchControl {
+            profile,
+            area_m2: area,
+            target_pa: cfg.compaction.target_pressure_mpa * 1e6,
+            stroke_end_m: stroke_end,
+        };
+        let mut walls = die_walls(die_r, top);
+        walls[UPPER_PUNCH].enabled = true;
+        let params = crate::protocol::sim_params(setup, r_min);
+        walls[UPPER_PUNCH].velocity_m_per_s = ControlState::loading(0).punch_velocity(&punch, dt);
+        let sim = Simulation::new(packing, walls, setup.pairs.clone(), params);
+        let estimate = (profile.stroke_time_s * 1.3 / dt) as u64
+            + (cfg.compaction.ejection_min_time_s / dt) as u64;
+        let protocol = Protocol {
+            setup,
+            punch,
+            output_every: ((cfg.numerics.output_interval_s / dt).round() as u64).max(1),
+            series: Series::new(&COLUMNS),
+            phase: Phase::Loading,
+            ejection_start: 0.0,
+            at_peak: None,
+            after_unloading: None,
+            settled: false,
+            progress: Progress::new("compaction", estimate, show_progress),
+        };
+        Ok((protocol, sim))
+    }
+
+    /// Steps to advance before the next output from step `step`.
+    fn steps_to_output(&self, step: u64) -> u64 {
+        self.output_every - step % self.output_every
+    }
+
+    /// Whether `step` is an output step.
+    fn is_output(&self, step: u64) -> bool {
+        step.is_multiple_of(self.output_every)
+    }
+
+    /// Reacts to the event in `c`, raised at the step of `sim` (the step is recorded
+    /// after). Loading that ends at the stroke end without the target is an error.
+    fn on_event(&mut self, c: &ControlState, sim: &Simulation) -> Result<Reaction> {
+        let cfg = &self.setup.config;
+        let (die_r, voxel) = (cfg.die.radius_m, cfg.numerics.porosity_voxel_m);
+        match c.event {
+            Some(Event::TargetReached) => {
+                self.at_peak = Some((sim.time_s, stage_porosity(sim, die_r, 0, voxel)));
+                self.phase = Phase::Unloading;
+                Ok(Reaction {
+                    control: ControlState { event: None, ..*c },
+                    eject: false,
+                })
+            }
+            Some(Event::StrokeEnd) => Err(Error::Run(format!(
+                "target pressure {} MPa not reached by the end of the planned stroke \
+                 (compaction.stroke_end_over_dense_height = {}): {:.1} MPa there",
+                cfg.compaction.target_pressure_mpa,
+                cfg.compaction.stroke_end_over_dense_height,
+                c.pressure_pa / 1e6
+            ))),
+            Some(Event::LostContact) => {
+                self.after_unloading = Some(stage_porosity(sim, die_r, 1, voxel));
+                self.phase = Phase::Ejection;
+                self.ejection_start = c.step as f64 * cfg.numerics.dt_s;
+                Ok(Reaction {
+                    control: ControlState {
+                        event: None,
+                        phase: control::Phase::Free,
+                        phase_start: c.step,
+                        ..*c
+                    },
+                    eject: true,
+                })
+            }
+            None => Ok(Reaction {
+                control: *c,
+                eject: false,
+            }),
+        }
+    }
+
+    /// Records one row of the time series from `sim`; true once the ejected tablet has
+    /// settled (or the ejection's time is up): the protocol is over.
+    fn record(&mut self, sim: &Simulation) -> Result<bool> {
+        let cfg = &self.setup.config;
+        let (die_r, voxel) = (cfg.die.radius_m, cfg.numerics.porosity_voxel_m);
+        if let Some(i) = sim.first_non_finite() {
+            return Err(Error::Run(format!(
+                "particle {i} has a non-finite state at t = {:e} s (step {})",
+                sim.time_s, sim.steps
+            )));
+        }
+        let d = sim.diagnostics();
+        let w = &sim.wall_totals;
+        let pressure = w.force[UPPER_PUNCH].z / self.punch.area_m2;
+        let definition = match self.phase {
+            Phase::Loading => 0,
+            Phase::Unloading if w.contacts[UPPER_PUNCH] > 0 => 0,
+            Phase::Unloading => 1,
+            Phase::Ejection => 2,
+        };
+        let porosity = series_porosity(sim, die_r, definition, voxel);
+        self.series.push(vec![
+            sim.time_s,
+            self.phase as u8 as f64,
+            sim.walls[LOWER_PUNCH].position_m,
+            sim.walls[UPPER_PUNCH].position_m,
+            w.force[UPPER_PUNCH].z,
+            -w.force[LOWER_PUNCH].z,
+            w.die_radial_n,
+            pressure / 1e6,
+            porosity,
+            definition as f64,
+            d.coordination,
+            d.mean_overlap_ratio,
+            d.max_overlap_ratio,
+            d.kinetic_energy_j,
+            d.contacts as f64,
+            w.contacts[UPPER_PUNCH] as f64,
+        ]);
+        let phase = self.phase;
+        self.progress.update(sim.steps, || {
+            format!(
+                "{phase:?} t = {:.3e} s, {:.1} MPa, porosity {porosity:.3}",
+                sim.time_s,
+                pressure / 1e6
+            )
+        });
+        if self.phase != Phase::Ejection {
+            return Ok(false);
+        }
+        let t_ej = sim.time_s - self.ejection_start;
+        self.settled = t_ej >= cfg.compaction.ejection_min_time_s
+            && d.p99_speed_m_per_s < cfg.compaction.settled_speed_m_per_s;
+        Ok(self.settled || t_ej >= cfg.compaction.ejection_max_time_s)
+    }
+
+    /// The outcome from the final state; `peak_pressure_pa` from the control stage.
+    fn finish(self, sim: Simulation, peak_pressure_pa: f64, device: &Device) -> CompactionOutcome {
+        self.progress.finish();
+        let cfg = &self.setup.config;
+        let after_ejection =
+            stage_porosity(&sim, cfg.die.radius_m, 2, cfg.numerics.porosity_voxel_m);
+        let (time_at_peak, at_peak) = self.at_peak.expect("loading ends at the peak");
+        let summary = CompactionSummary {
+            peak_pressure_mpa: peak_pressure_pa / 1e6,
+            target_pressure_mpa: cfg.compaction.target_pressure_mpa,
+            time_at_peak_s: time_at_peak,
+            at_peak,
+            after_unloading: self
+                .after_unloading
+                .expect("unloading ends before ejection"),
+            after_ejection,
+            tablet_height_m: after_ejection.height_m,
+            tablet_radius_m: after_ejection.radius_m,
+            steps: sim.steps,
+            neighbour_builds: sim.neighbours.builds,
+            simulated_time_s: sim.time_s,
+            dt_s: cfg.numerics.dt_s,
+            mass_scaling: cfg.numerics.mass_scaling,
+            time_scaling: cfg.numerics.time_scaling,
+            punch_profile: cfg.compaction.profile,
+            mean_punch_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
+            ejection_settled: self.settled,
+            backend: device.kind(),
+            device: device.describe(),
+        };
+        CompactionOutcome {
+            series: self.series,
+            summary,
+            sim,
+        }
+    }
+}
+
 fn run_protocol(
     setup: &Setup,
     packing: Particles,
@@ -229,186 +470,172 @@ fn run_protocol(
     show_progress: bool,
     stop_at_peak: bool,
 ) -> Result<Ended> {
-    let cfg = &setup.config;
-    let die_r = cfg.die.radius_m;
-    let area = PI * die_r * die_r;
-    let dt = cfg.numerics.dt_s;
-    let voxel = cfg.numerics.porosity_voxel_m;
-    let r_min = packing.radius.iter().copied().fold(f64::INFINITY, f64::min);
-    let top = packing
-        .pos
-        .iter()
-        .zip(&packing.radius)
-        .map(|(p, r)| p.z + r)
-        .fold(0.0, f64::max);
-    // The planned stroke ends below the height of the sphere volume spread over the die
-    // (overlaps let the punch pass it); the force control turns the punch before the end.
-    let stroke_end =
-        cfg.compaction.stroke_end_over_dense_height * packing.sphere_volume_m3() / area;
-    if top <= stroke_end {
-        return Err(Error::Run(format!(
-            "packing top {top:e} m is not above the planned stroke end {stroke_end:e} m"
-        )));
-    }
-    let profile = PunchProfile {
-        kind: cfg.compaction.profile,
-        mean_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
-        stroke_time_s: (top - stroke_end) / cfg.compaction.mean_speed_m_per_s,
-    };
-    let punch = PunchControl {
-        profile,
-        area_m2: area,
-        target_pa: cfg.compaction.target_pressure_mpa * 1e6,
-        stroke_end_m: stroke_end,
-    };
-    let mut walls = die_walls(die_r, top);
-    walls[UPPER_PUNCH].enabled = true;
-    let params = crate::protocol::sim_params(setup, r_min);
-    let sim = Simulation::new(packing, walls, setup.pairs.clone(), params);
-    let mut engine = Engine::new(device, sim, Some(punch), ControlState::loading(0))?;
-
-    let output_every = ((cfg.numerics.output_interval_s / dt).round() as u64).max(1);
-    let mut series = Series::new(&COLUMNS);
-    let mut phase = Phase::Loading;
-    let mut ejection_start = 0.0;
-    let mut at_peak = None;
-    let mut after_unloading = None;
-    let estimate = (profile.stroke_time_s * 1.3 / dt) as u64
-        + (cfg.compaction.ejection_min_time_s / dt) as u64;
-    let progress = Progress::new("compaction", estimate, show_progress);
-    let ejection_settled;
-
+    let (mut protocol, sim) = Protocol::prepare(setup, packing, show_progress)?;
+    let mut engine = Engine::new(device, sim, Some(protocol.punch), ControlState::loading(0))?;
     loop {
         let step = engine.control().step;
-        engine.advance(output_every - step % output_every)?;
+        engine.advance(protocol.steps_to_output(step))?;
         let c = *engine.control();
-        let mut record = c.step.is_multiple_of(output_every);
-        match c.event {
-            None => {}
-            Some(Event::TargetReached) => {
-                if stop_at_peak {
-                    progress.finish();
-                    let mut sim = engine.into_simulation()?;
-                    sim.walls[UPPER_PUNCH].velocity_m_per_s = 0.0;
-                    return Ok(Ended::AtPeak(Box::new(sim)));
-                }
-                let sim = engine.sync()?;
-                at_peak = Some((sim.time_s, stage_porosity(sim, die_r, 0, voxel)));
-                phase = Phase::Unloading;
-                record = true;
-                engine.set_control(ControlState { event: None, ..c });
+        let mut record = protocol.is_output(c.step);
+        if c.event.is_some() {
+            if stop_at_peak && c.event == Some(Event::TargetReached) {
+                protocol.progress.finish();
+                let mut sim = engine.into_simulation()?;
+                sim.walls[UPPER_PUNCH].velocity_m_per_s = 0.0;
+                return Ok(Ended::AtPeak(Box::new(sim)));
             }
-            Some(Event::StrokeEnd) => {
-                return Err(Error::Run(format!(
-                    "target pressure {} MPa not reached by the end of the planned stroke \
-                     (compaction.stroke_end_over_dense_height = {}): {:.1} MPa there",
-                    cfg.compaction.target_pressure_mpa,
-                    cfg.compaction.stroke_end_over_dense_height,
-                    c.pressure_pa / 1e6
-                )));
+            let reaction = protocol.on_event(&c, engine.sync()?)?;
+            if reaction.eject {
+                engine.set_walls(eject)?;
             }
-            Some(Event::LostContact) => {
-                after_unloading = Some(stage_porosity(engine.sync()?, die_r, 1, voxel));
-                // Ejection: remove the punch and the die wall at once.
-                engine.set_walls(|w| {
-                    w[UPPER_PUNCH].enabled = false;
-                    w[UPPER_PUNCH].velocity_m_per_s = 0.0;
-                    w[DIE_WALL].enabled = false;
-                })?;
-                engine.set_control(ControlState {
-                    event: None,
-                    phase: control::Phase::Free,
-                    phase_start: c.step,
-                    ..c
-                });
-                phase = Phase::Ejection;
-                ejection_start = c.step as f64 * dt;
-                record = true;
-            }
+            engine.set_control(reaction.control);
+            record = true;
         }
-        if record {
-            let sim = engine.sync()?;
-            if let Some(i) = sim.first_non_finite() {
-                return Err(Error::Run(format!(
-                    "particle {i} has a non-finite state at t = {:e} s (step {})",
-                    sim.time_s, sim.steps
-                )));
-            }
-            let d = sim.diagnostics();
-            let w = &sim.wall_totals;
-            let pressure = w.force[UPPER_PUNCH].z / area;
-            let definition = match phase {
-                Phase::Loading => 0,
-                Phase::Unloading if w.contacts[UPPER_PUNCH] > 0 => 0,
-                Phase::Unloading => 1,
-                Phase::Ejection => 2,
+        if record && protocol.record(engine.sync()?)? {
+            break;
+        }
+    }
+    let peak_pressure_pa = engine.control().peak_pressure_pa;
+    let sim = engine.into_simulation()?;
+    Ok(Ended::Ejected(Box::new(protocol.finish(
+        sim,
+        peak_pressure_pa,
+        device,
+    ))))
+}
+
+/// Compacts several tablets (the same protocol, each with its own setup and packing):
+/// on the CPU engine in parallel, one engine per tablet; on a GPU as one batch in one
+/// engine (SPEC §11), each tablet with its own walls, parameters and outputs. The setups
+/// must share every stage parameter but the contact parameters and the compaction
+/// target (dt, mass scaling, damping, skin, output interval, …). A tablet whose
+/// protocol fails (e.g. the target is not reached by the stroke end) gets its error; the
+/// others go on. Each result equals the tablet compacted alone by [`compact`] — exactly
+/// on the CPU, within the GPU engine's determinism on a GPU.
+pub fn compact_batch(
+    setups: &[&Setup],
+    packings: Vec<Particles>,
+    device: &Device,
+) -> Result<Vec<Result<CompactionOutcome>>> {
+    use rayon::prelude::*;
+    if setups.len() != packings.len() {
+        return Err(Error::Run(format!(
+            "a batch of {} setups got {} packings",
+            setups.len(),
+            packings.len()
+        )));
+    }
+    match device {
+        Device::Cpu => Ok(setups
+            .par_iter()
+            .zip(packings)
+            .map(|(s, p)| compact(s, p, device, false))
+            .collect()),
+        Device::Gpu(gpu) => compact_gpu_batch(gpu, setups, packings, device),
+    }
+}
+
+/// The GPU batch of [`compact_batch`]: every tablet's protocol is driven from the one
+/// host loop; an event of any tablet halts the batch at its step, so each protocol sees
+/// its events exactly where it would alone.
+fn compact_gpu_batch(
+    gpu: &crate::engine::gpu::Gpu,
+    setups: &[&Setup],
+    packings: Vec<Particles>,
+    device: &Device,
+) -> Result<Vec<Result<CompactionOutcome>>> {
+    use crate::engine::gpu::GpuSimulation;
+    let n = setups.len();
+    let mut results: Vec<Option<Result<CompactionOutcome>>> = (0..n).map(|_| None).collect();
+    let mut protocols: Vec<Option<Protocol>> = Vec::with_capacity(n);
+    let mut sims = Vec::with_capacity(n);
+    let mut output_every = 0;
+    for (t, (setup, packing)) in setups.iter().zip(packings).enumerate() {
+        let (p, s) = Protocol::prepare(setup, packing, false)?;
+        if t == 0 {
+            output_every = p.output_every;
+        } else if p.output_every != output_every {
+            return Err(Error::Run(format!(
+                "tablet {t} of a GPU batch records every {} steps, tablet 0 every \
+                 {output_every}: batch members share dt and the output interval",
+                p.output_every
+            )));
+        }
+        protocols.push(Some(p));
+        sims.push(s);
+    }
+    let punches: Vec<_> = protocols
+        .iter()
+        .map(|p| p.as_ref().map(|p| p.punch))
+        .collect();
+    let controls = vec![ControlState::loading(0); n];
+    let mut engine = GpuSimulation::upload_batch(gpu, &sims, &punches, &controls)?;
+    // A tablet that is done stays in the buffers (its particles keep moving, touching
+    // nothing of the others) with its punch stopped.
+    let stop = |engine: &mut GpuSimulation, t: usize| {
+        let c = engine.tablet_control(t);
+        engine.set_tablet_control(
+            gpu,
+            t,
+            &ControlState {
+                event: None,
+                phase: control::Phase::Free,
+                phase_start: c.step,
+                ..c
+            },
+        );
+    };
+    while protocols.iter().any(Option::is_some) {
+        let step = engine.tablet_control(0).step;
+        engine.advance(gpu, output_every - step % output_every)?;
+        let step = engine.tablet_control(0).step;
+        let output = step.is_multiple_of(output_every);
+        let events: Vec<usize> = (0..n)
+            .filter(|&t| protocols[t].is_some() && engine.tablet_control(t).event.is_some())
+            .collect();
+        if !output && events.is_empty() {
+            continue;
+        }
+        engine.download_tablets(gpu, &mut sims)?;
+        for t in 0..n {
+            let Some(protocol) = protocols[t].as_mut() else {
+                continue;
             };
-            let porosity = series_porosity(sim, die_r, definition, voxel);
-            series.push(vec![
-                sim.time_s,
-                phase as u8 as f64,
-                sim.walls[LOWER_PUNCH].position_m,
-                sim.walls[UPPER_PUNCH].position_m,
-                w.force[UPPER_PUNCH].z,
-                -w.force[LOWER_PUNCH].z,
-                w.die_radial_n,
-                pressure / 1e6,
-                porosity,
-                definition as f64,
-                d.coordination,
-                d.mean_overlap_ratio,
-                d.max_overlap_ratio,
-                d.kinetic_energy_j,
-                d.contacts as f64,
-                w.contacts[UPPER_PUNCH] as f64,
-            ]);
-            progress.update(sim.steps, || {
-                format!(
-                    "{phase:?} t = {:.3e} s, {:.1} MPa, porosity {porosity:.3}",
-                    sim.time_s,
-                    pressure / 1e6
-                )
-            });
-            if phase == Phase::Ejection {
-                let t_ej = sim.time_s - ejection_start;
-                let settled = t_ej >= cfg.compaction.ejection_min_time_s
-                    && d.p99_speed_m_per_s < cfg.compaction.settled_speed_m_per_s;
-                if settled || t_ej >= cfg.compaction.ejection_max_time_s {
-                    ejection_settled = settled;
-                    break;
+            let event = events.contains(&t);
+            if !output && !event {
+                continue;
+            }
+            let c = engine.tablet_control(t);
+            let outcome = if event {
+                protocol.on_event(&c, &sims[t]).map(|reaction| {
+                    if reaction.eject {
+                        eject(&mut sims[t].walls);
+                        engine.set_tablet_walls(gpu, t, &sims[t].walls);
+                    }
+                    engine.set_tablet_control(gpu, t, &reaction.control);
+                })
+            } else {
+                Ok(())
+            };
+            match outcome.and_then(|()| protocol.record(&sims[t])) {
+                Ok(false) => {}
+                Ok(true) => {
+                    let protocol = protocols[t].take().expect("present");
+                    let peak = engine.tablet_control(t).peak_pressure_pa;
+                    results[t] = Some(Ok(protocol.finish(sims[t].clone(), peak, device)));
+                    stop(&mut engine, t);
                 }
+                Err(Error::Run(why)) => {
+                    protocols[t] = None;
+                    results[t] = Some(Err(Error::Run(why)));
+                    stop(&mut engine, t);
+                }
+                Err(e) => return Err(e),
             }
         }
     }
-    progress.finish();
-    let peak_pressure_pa = engine.control().peak_pressure_pa;
-    let sim = engine.into_simulation()?;
-    let after_ejection = stage_porosity(&sim, die_r, 2, voxel);
-    let (time_at_peak, at_peak) = at_peak.expect("loading ends at the peak");
-    let summary = CompactionSummary {
-        peak_pressure_mpa: peak_pressure_pa / 1e6,
-        target_pressure_mpa: cfg.compaction.target_pressure_mpa,
-        time_at_peak_s: time_at_peak,
-        at_peak,
-        after_unloading: after_unloading.expect("unloading ends before ejection"),
-        after_ejection,
-        tablet_height_m: after_ejection.height_m,
-        tablet_radius_m: after_ejection.radius_m,
-        steps: sim.steps,
-        neighbour_builds: sim.neighbours.builds,
-        simulated_time_s: sim.time_s,
-        dt_s: dt,
-        mass_scaling: cfg.numerics.mass_scaling,
-        time_scaling: cfg.numerics.time_scaling,
-        punch_profile: cfg.compaction.profile,
-        mean_punch_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
-        ejection_settled,
-        backend: device.kind(),
-        device: device.describe(),
-    };
-    Ok(Ended::Ejected(Box::new(CompactionOutcome {
-        series,
-        summary,
-        sim,
-    })))
+    Ok(results
+        .into_iter()
+        .map(|r| r.expect("every tablet ends with a result"))
+        .collect())
 }

@@ -204,13 +204,16 @@ pub struct GpuStepParams {
     pub wall_law: u32,
     pub contact_point: u32,
     pub n_particles: u32,
+    /// Materials of the pair table (n_tablets × materials_per_tablet).
     pub n_materials: u32,
     pub one: f32,
-    pub _pad: [u32; 2],
+    pub materials_per_tablet: u32,
+    pub n_tablets: u32,
 }
 
 impl GpuStepParams {
-    /// From the CPU stage parameters and the counts.
+    /// From the CPU stage parameters and the counts, for a single tablet (a batch sets
+    /// `n_materials`, `materials_per_tablet` and `n_tablets` after).
     pub fn new(p: &SimParams, n_particles: u32, n_materials: u32) -> Self {
         GpuStepParams {
             dt: p.dt_s as f32,
@@ -229,7 +232,8 @@ impl GpuStepParams {
             n_particles,
             n_materials,
             one: 1.0,
-            _pad: [0; 2],
+            materials_per_tablet: n_materials.max(1),
+            n_tablets: 1,
         }
     }
 }
@@ -291,7 +295,17 @@ pub struct GpuControlParams {
     pub blocks_cells: u32,
     pub blocks_n: u32,
     pub groups_commit: u32,
-    pub _pad: u32,
+    pub n_tablets: u32,
+}
+
+/// Mirrors `TabletRange` in types.wgsl: a tablet's particles and reduce workgroups.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuTabletRange {
+    pub first: u32,
+    pub count: u32,
+    pub first_group: u32,
+    pub groups: u32,
 }
 
 /// Mirrors `Control` in types.wgsl.
@@ -440,7 +454,8 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
                 mass_scaling => "mass_scaling", local_damping => "local_damping",
                 drag_rate => "drag_rate", wall_law => "wall_law",
                 contact_point => "contact_point", n_particles => "n_particles",
-                n_materials => "n_materials", one => "one"]),
+                n_materials => "n_materials", one => "one",
+                materials_per_tablet => "materials_per_tablet", n_tablets => "n_tablets"]),
         ),
         (
             "forces",
@@ -450,6 +465,11 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
             "reduce_partials",
             layout!(GpuReduction, "Reduction", [wall => "wall", die_radial => "die_radial",
                 max_displacement => "max_displacement"]),
+        ),
+        (
+            "reduce_partials",
+            layout!(GpuTabletRange, "TabletRange", [first => "first", count => "count",
+                first_group => "first_group", groups => "groups"]),
         ),
         (
             "bin_count",
@@ -472,7 +492,8 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
                 floor_fraction => "floor_fraction", half_skin => "half_skin",
                 profile => "profile", punch => "punch", groups_n => "groups_n",
                 groups_cells => "groups_cells", blocks_cells => "blocks_cells",
-                blocks_n => "blocks_n", groups_commit => "groups_commit"]),
+                blocks_n => "blocks_n", groups_commit => "groups_commit",
+                n_tablets => "n_tablets"]),
         ),
         (
             "control",

@@ -11,7 +11,7 @@ use super::device::Gpu;
 use super::kernels::{read_buffer, storage, uniform, Kernel};
 use super::layout::{
     GpuControl, GpuControlParams, GpuEntry, GpuGrid, GpuListParams, GpuPairParams, GpuReduction,
-    GpuScanParams, GpuStepParams, GpuSwellMaterial, GpuSwellParams, GpuWall,
+    GpuScanParams, GpuStepParams, GpuSwellMaterial, GpuSwellParams, GpuTabletRange, GpuWall,
 };
 use crate::config::SpeedProfile;
 use crate::engine::control::{
@@ -194,6 +194,7 @@ struct Buffers {
     partials: wgpu::Buffer,
     reduction: wgpu::Buffer,
     ctrl: wgpu::Buffer,
+    tablets: wgpu::Buffer,
     args: wgpu::Buffer,
     dry: wgpu::Buffer,
 }
@@ -231,12 +232,18 @@ pub struct GpuSimulation {
     grid: GpuGrid,
     interaction_range_m: f64,
     list: GpuListParams,
-    control_params: GpuControlParams,
-    /// Host copy of the device control state as last read or written.
-    control: GpuControl,
-    /// Steps and builds of the uploaded simulation (the device counts from zero).
+    /// Control parameters of each tablet (element 0 also holds the dispatch counts).
+    control_params: Vec<GpuControlParams>,
+    /// Host copy of the device control state of each tablet as last read or written
+    /// (element 0 also holds the step, halt, rebuild and build counters).
+    control: Vec<GpuControl>,
+    /// Each tablet's particles and reduce workgroups.
+    tablets: Vec<GpuTabletRange>,
+    /// Workgroups of the reduce stage (each tablet's rounded up on its own).
+    reduce_groups: u32,
+    /// Steps of the uploaded simulations and builds of each (the device counts from zero).
     base_steps: u64,
-    base_builds: u64,
+    base_builds: Vec<u64>,
     dt_s: f64,
     /// Buffers of the swell stage, made at its first use.
     swelling: Option<SwellBuffers>,
@@ -290,30 +297,72 @@ impl GpuSimulation {
         punch: Option<&PunchControl>,
         control: &ControlState,
     ) -> Result<GpuSimulation> {
-        let p = &sim.particles;
-        let n = p.len();
-        if n == 0 {
-            return Err(Error::Run(
-                "the GPU engine needs at least one particle".into(),
-            ));
+        GpuSimulation::upload_batch(
+            gpu,
+            std::slice::from_ref(sim),
+            &[punch.copied()],
+            std::slice::from_ref(control),
+        )
+    }
+
+    /// Uploads several independent tablets into one set of buffers (a batch, SPEC §11):
+    /// tablet t's particles follow tablet t − 1's, its materials are copies with its own
+    /// pair parameters, it has its own three walls, punch control, control state and
+    /// wall totals, and the neighbour search pairs only particles of the same tablet. The
+    /// tablets share the step (and dt, and every other stage parameter, which must be
+    /// equal), so an event of one halts all (see [`GpuSimulation::advance`]).
+    pub fn upload_batch(
+        gpu: &Gpu,
+        sims: &[Simulation],
+        punches: &[Option<PunchControl>],
+        controls: &[ControlState],
+    ) -> Result<GpuSimulation> {
+        let first = sims
+            .first()
+            .ok_or_else(|| Error::Run("a GPU batch needs at least one tablet".into()))?;
+        if punches.len() != sims.len() || controls.len() != sims.len() {
+            return Err(Error::Run(format!(
+                "a GPU batch of {} tablets got {} punch controls and {} control states",
+                sims.len(),
+                punches.len(),
+                controls.len()
+            )));
         }
-        if p.id.iter().enumerate().any(|(i, &id)| id as usize != i) {
-            return Err(Error::Run(
-                "the GPU engine needs particle ids equal to their indices".into(),
-            ));
+        let nm = first.pairs.materials();
+        for (t, sim) in sims.iter().enumerate() {
+            let p = &sim.particles;
+            if p.is_empty() {
+                return Err(Error::Run(format!(
+                    "the GPU engine needs at least one particle (tablet {t} has none)"
+                )));
+            }
+            if p.id.iter().enumerate().any(|(i, &id)| id as usize != i) {
+                return Err(Error::Run(
+                    "the GPU engine needs particle ids equal to their indices".into(),
+                ));
+            }
+            if sim.params != first.params || sim.pairs.materials() != nm || sim.steps != first.steps
+            {
+                return Err(Error::Run(format!(
+                    "tablet {t} of a GPU batch differs from tablet 0 in its stage parameters                      (dt, damping, skin, …), material count or step: batch members share them"
+                )));
+            }
         }
+        let n: usize = sims.iter().map(|s| s.particles.len()).sum();
+        let n_tablets = sims.len();
         let limit = gpu.limits.max_storage_buffer_binding_size;
         let entry_size = std::mem::size_of::<GpuEntry>() as u64;
         let max_entries = (limit / entry_size).min(u32::MAX as u64) as usize;
-        let wanted = ((sim.neighbours.entries.len() as f64 * GROWTH) as usize)
+        let listed: usize = sims.iter().map(|s| s.neighbours.entries.len()).sum();
+        let wanted = ((listed as f64 * GROWTH) as usize)
             .max(MIN_ENTRIES_PER_PARTICLE * n)
             .max(n + 1);
         let capacity = wanted.min(max_entries);
-        if capacity < sim.neighbours.entries.len() || capacity < n + 1 {
+        if capacity < listed || capacity < n + 1 {
             return Err(Error::Run(format!(
                 "a neighbour list of {} entries exceeds the adapter's largest storage binding \
                  ({limit} bytes, {max_entries} entries)",
-                sim.neighbours.entries.len().max(n + 1)
+                listed.max(n + 1)
             )));
         }
 
@@ -321,88 +370,134 @@ impl GpuSimulation {
         let mut lo = Vec::with_capacity(n);
         let mut ref_hi = Vec::with_capacity(n);
         let mut ref_lo = Vec::with_capacity(n);
-        let has_ref = sim.neighbours.ref_pos.len() == n && sim.neighbours.ref_radius.len() == n;
-        for i in 0..n {
-            let (h, l) = split_ds(p.pos[i]);
-            hi.push(h.extend(p.radius[i] as f32));
-            lo.push(l.extend(0.0));
-            let (rp, rr) = if has_ref {
-                (sim.neighbours.ref_pos[i], sim.neighbours.ref_radius[i])
+        let mut vel: Vec<Vec4> = Vec::with_capacity(n);
+        let mut omega: Vec<Vec4> = Vec::with_capacity(n);
+        let mut info: Vec<[u32; 2]> = Vec::with_capacity(n);
+        let mut offsets: Vec<u32> = Vec::with_capacity(n + 1);
+        let mut entries: Vec<GpuEntry> = Vec::with_capacity(capacity);
+        let mut wall_hist: Vec<GpuEntry> = Vec::with_capacity(NUM_WALLS * n);
+        let mut dry: Vec<[f32; 2]> = Vec::with_capacity(n);
+        let mut walls: Vec<GpuWall> = Vec::with_capacity(NUM_WALLS * n_tablets);
+        let mut wall_pairs: Vec<GpuPairParams> = Vec::with_capacity(nm * n_tablets);
+        let mut pairs = vec![GpuPairParams::default(); (nm * n_tablets).pow(2)];
+        let mut tablets = Vec::with_capacity(n_tablets);
+        let mut group = 0u32;
+        for (t, sim) in sims.iter().enumerate() {
+            let p = &sim.particles;
+            let m = p.len();
+            let o = hi.len();
+            let has_ref = sim.neighbours.ref_pos.len() == m && sim.neighbours.ref_radius.len() == m;
+            for i in 0..m {
+                let (h, l) = split_ds(p.pos[i]);
+                hi.push(h.extend(p.radius[i] as f32));
+                lo.push(l.extend(0.0));
+                let (rp, rr) = if has_ref {
+                    (sim.neighbours.ref_pos[i], sim.neighbours.ref_radius[i])
+                } else {
+                    (p.pos[i], p.radius[i])
+                };
+                let (h, l) = split_ds(rp);
+                ref_hi.push(h.extend(rr as f32));
+                ref_lo.push(l.extend(0.0));
+                vel.push(p.vel[i].as_vec3().extend(p.mass[i] as f32));
+                omega.push(p.omega[i].as_vec3().extend(p.inertia[i] as f32));
+                info.push([(o + i) as u32, (t * nm) as u32 + p.material[i]]);
+                dry.push([p.radius_dry[i] as f32, p.wetted[i] as u32 as f32]);
+            }
+            let base = entries.len() as u32;
+            if sim.neighbours.offsets.len() == m + 1 {
+                offsets.extend(sim.neighbours.offsets[..m].iter().map(|k| base + k));
+                entries.extend(sim.neighbours.entries.iter().map(|e| GpuEntry {
+                    partner: e.partner + o as u32,
+                    ..GpuEntry::from(e)
+                }));
             } else {
-                (p.pos[i], p.radius[i])
-            };
-            let (h, l) = split_ds(rp);
-            ref_hi.push(h.extend(rr as f32));
-            ref_lo.push(l.extend(0.0));
+                offsets.extend(std::iter::repeat_n(base, m));
+            }
+            wall_hist.extend(
+                sim.wall_history
+                    .iter()
+                    .flat_map(|w| (0..NUM_WALLS).map(move |k| GpuEntry::new(k as u32, &w[k]))),
+            );
+            walls.extend(sim.walls.iter().map(GpuWall::from));
+            wall_pairs.extend(sim.pairs.wall_list().iter().map(GpuPairParams::from));
+            let row = nm * n_tablets;
+            for a in 0..nm {
+                for b in 0..nm {
+                    pairs[(t * nm + a) * row + t * nm + b] =
+                        GpuPairParams::from(sim.pairs.pair(a as u32, b as u32));
+                }
+            }
+            let g = groups(m as u64, WG);
+            tablets.push(GpuTabletRange {
+                first: o as u32,
+                count: m as u32,
+                first_group: group,
+                groups: g,
+            });
+            group += g;
         }
-        let vel: Vec<Vec4> = (0..n)
-            .map(|i| p.vel[i].as_vec3().extend(p.mass[i] as f32))
-            .collect();
-        let omega: Vec<Vec4> = (0..n)
-            .map(|i| p.omega[i].as_vec3().extend(p.inertia[i] as f32))
-            .collect();
-        let info: Vec<[u32; 2]> = (0..n).map(|i| [p.id[i], p.material[i]]).collect();
-        let has_list = sim.neighbours.offsets.len() == n + 1;
-        let offsets = if has_list {
-            sim.neighbours.offsets.clone()
-        } else {
-            vec![0; n + 1]
-        };
-        let mut entries: Vec<GpuEntry> = if has_list {
-            sim.neighbours.entries.iter().map(GpuEntry::from).collect()
-        } else {
-            Vec::new()
-        };
+        offsets.push(entries.len() as u32);
         entries.resize(capacity, GpuEntry::default());
-        let wall_hist: Vec<GpuEntry> = sim
-            .wall_history
+        let reduce_groups = group;
+        let mut params = GpuStepParams::new(&first.params, n as u32, (nm * n_tablets) as u32);
+        params.materials_per_tablet = nm.max(1) as u32;
+        params.n_tablets = n_tablets as u32;
+        let r_max = sims
             .iter()
-            .flat_map(|w| (0..NUM_WALLS).map(move |k| GpuEntry::new(k as u32, &w[k])))
-            .collect();
-        let pairs: Vec<GpuPairParams> = sim
-            .pairs
-            .pair_list()
+            .flat_map(|s| s.particles.radius.iter().copied())
+            .fold(0.0, f64::max);
+        let range = 2.0 * r_max + first.params.skin_m;
+        let all_pos: Vec<DVec3> = sims
             .iter()
-            .map(GpuPairParams::from)
+            .flat_map(|s| s.particles.pos.iter().copied())
             .collect();
-        let wall_pairs: Vec<GpuPairParams> = sim
-            .pairs
-            .wall_list()
-            .iter()
-            .map(GpuPairParams::from)
-            .collect();
-        let walls: Vec<GpuWall> = sim.walls.iter().map(GpuWall::from).collect();
-        let params = GpuStepParams::new(&sim.params, n as u32, sim.pairs.materials() as u32);
-        let range = 2.0 * p.radius.iter().copied().fold(0.0, f64::max) + sim.params.skin_m;
-        let grid = device_grid(&p.pos, range, n);
+        let grid = device_grid(&all_pos, range, n);
         let cells = grid.n_cells as usize;
         let list = GpuListParams {
-            skin: sim.params.skin_m as f32,
+            skin: first.params.skin_m as f32,
             capacity: capacity as u32,
             _pad: [0; 2],
         };
-        let control_params =
-            control_params(punch, &sim.params, n as u32, capacity as u32, grid.n_cells);
-        let control_state = GpuControl {
-            step: 0,
-            phase: control.phase as u32,
-            phase_start: (control.phase_start as i64 - sim.steps as i64) as u32,
-            turn_steps: control.turn_steps as u32,
-            event: event_code(control.event),
-            halted: 0,
-            rebuild: sim.needs_rebuild() as u32,
-            builds: 0,
-            needed: 0,
-            _pad: 0,
-            peak_pressure: control.peak_pressure_pa as f32,
-            pressure: control.pressure_pa as f32,
-        };
+        let control_params: Vec<GpuControlParams> = punches
+            .iter()
+            .map(|punch| {
+                let mut cp = control_params(
+                    punch.as_ref(),
+                    &first.params,
+                    n as u32,
+                    capacity as u32,
+                    grid.n_cells,
+                );
+                cp.groups_n = reduce_groups.max(cp.groups_n);
+                cp.n_tablets = n_tablets as u32;
+                cp
+            })
+            .collect();
+        let rebuild = sims.iter().any(|s| s.needs_rebuild()) as u32;
+        let control_state: Vec<GpuControl> = controls
+            .iter()
+            .map(|control| GpuControl {
+                step: 0,
+                phase: control.phase as u32,
+                phase_start: (control.phase_start as i64 - first.steps as i64) as u32,
+                turn_steps: control.turn_steps as u32,
+                event: event_code(control.event),
+                halted: 0,
+                rebuild,
+                builds: 0,
+                needed: 0,
+                _pad: 0,
+                peak_pressure: control.peak_pressure_pa as f32,
+                pressure: control.pressure_pa as f32,
+            })
+            .collect();
         let vec4 = std::mem::size_of::<Vec4>();
         let b = Buffers {
             params: uniform(gpu, "params", &params),
             grid: uniform(gpu, "grid", &grid),
             list: uniform(gpu, "list", &list),
-            control_params: uniform(gpu, "control params", &control_params),
+            control_params: storage(gpu, "control params", &control_params),
             scan_cells: uniform(
                 gpu,
                 "scan cells",
@@ -456,19 +551,14 @@ impl GpuSimulation {
             partials: zeroed(
                 gpu,
                 "partials",
-                groups(n as u64, WG) as usize,
+                reduce_groups as usize,
                 std::mem::size_of::<GpuReduction>(),
             ),
-            reduction: storage(gpu, "reduction", &[GpuReduction::default()]),
-            ctrl: storage(gpu, "control", &[control_state]),
+            reduction: storage(gpu, "reduction", &vec![GpuReduction::default(); n_tablets]),
+            ctrl: storage(gpu, "control", &control_state),
+            tablets: storage(gpu, "tablets", &tablets),
             args: indirect_storage(gpu, "indirect args", &[0u32; 3 * arg::SLOTS]),
-            dry: storage(
-                gpu,
-                "dry radius, wetted",
-                &(0..n)
-                    .map(|i| [p.radius_dry[i] as f32, p.wetted[i] as u32 as f32])
-                    .collect::<Vec<[f32; 2]>>(),
-            ),
+            dry: storage(gpu, "dry radius, wetted", &dry),
         };
         let kernels = Kernels::new(gpu)?;
         let binds = make_binds(gpu, &kernels, &b);
@@ -484,9 +574,11 @@ impl GpuSimulation {
             list,
             control_params,
             control: control_state,
-            base_steps: sim.steps,
-            base_builds: sim.neighbours.builds,
-            dt_s: sim.params.dt_s,
+            tablets,
+            reduce_groups,
+            base_steps: first.steps,
+            base_builds: sims.iter().map(|s| s.neighbours.builds).collect(),
+            dt_s: first.params.dt_s,
             swelling: None,
         };
         sim_gpu.write_args(gpu);
@@ -505,7 +597,12 @@ impl GpuSimulation {
 
     /// Neighbour-list builds on the device so far (as of the last read-back).
     pub fn builds(&self) -> u64 {
-        self.control.builds as u64
+        self.control[0].builds as u64
+    }
+
+    /// Tablets in the buffers (1 unless uploaded as a batch).
+    pub fn tablets(&self) -> usize {
+        self.tablets.len()
     }
 
     /// Entries the neighbour-list buffers hold now.
@@ -516,17 +613,17 @@ impl GpuSimulation {
     /// Writes the indirect arguments of the next step from the host copy of the control
     /// state (used after upload and when resuming).
     fn write_args(&self, gpu: &Gpu) {
-        let cp = &self.control_params;
-        let rebuild = self.control.rebuild;
+        let cp = &self.control_params[0];
+        let rebuild = self.control[0].rebuild;
         let mut a = [0u32; 3 * arg::SLOTS];
         let mut set = |slot: u64, g: u32| {
             a[3 * slot as usize] = g;
             a[3 * slot as usize + 1] = 1;
             a[3 * slot as usize + 2] = 1;
         };
-        if self.control.halted == 0 {
+        if self.control[0].halted == 0 {
             set(arg::STEP, cp.groups_n);
-            set(arg::ONE, 1);
+            set(arg::ONE, cp.n_tablets);
             set(arg::CELLS, rebuild * cp.groups_cells);
             set(arg::REBUILD_N, rebuild * cp.groups_n);
             set(arg::SCAN_CELLS, rebuild * cp.blocks_cells);
@@ -540,7 +637,15 @@ impl GpuSimulation {
 
     fn write_control(&self, gpu: &Gpu) {
         gpu.queue
-            .write_buffer(&self.b.ctrl, 0, bytemuck::bytes_of(&self.control));
+            .write_buffer(&self.b.ctrl, 0, bytemuck::cast_slice(&self.control));
+    }
+
+    fn write_control_params(&self, gpu: &Gpu) {
+        gpu.queue.write_buffer(
+            &self.b.control_params,
+            0,
+            bytemuck::cast_slice(&self.control_params),
+        );
     }
 
     /// The dispatches of one step in order, each with its stage and its indirect-argument
@@ -708,7 +813,7 @@ impl GpuSimulation {
                 }
             }
             self.read_control(gpu)?;
-            if self.control.halted != 0 {
+            if self.control[0].halted != 0 {
                 break;
             }
             done += k;
@@ -719,24 +824,25 @@ impl GpuSimulation {
         Ok(Some(totals))
     }
 
-    /// Reads the device control state into the host copy.
+    /// Reads the device control state into the host copy; returns element 0 (the
+    /// step, halt and overflow fields).
     fn read_control(&mut self, gpu: &Gpu) -> Result<GpuControl> {
-        self.control = read_buffer::<GpuControl>(gpu, &self.b.ctrl)?[0];
-        Ok(self.control)
+        self.control = read_buffer::<GpuControl>(gpu, &self.b.ctrl)?;
+        Ok(self.control[0])
     }
 
-    /// Runs up to `steps` steps; stops early at an event of the control stage. A full
-    /// neighbour list is not an event: the buffers grow and the step is repeated. Returns
-    /// the steps done.
+    /// Runs up to `steps` steps; stops early at an event of the control stage (of any
+    /// tablet of a batch). A full neighbour list is not an event: the buffers grow and the
+    /// step is repeated. Returns the steps done.
     pub fn advance(&mut self, gpu: &Gpu, steps: u64) -> Result<u64> {
-        if self.control.halted != 0 {
+        if self.control[0].halted != 0 {
             return Ok(0);
         }
         let mut done = 0u64;
         let mut left = steps;
         while left > 0 {
             let k = left.min(STEPS_PER_SUBMISSION);
-            let before = self.control.step;
+            let before = self.control[0].step;
             let mut encoder = gpu
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -751,8 +857,8 @@ impl GpuSimulation {
             if c.halted != 0 {
                 if c.event == EVENT_OVERFLOW {
                     self.grow_list(gpu, c.needed)?;
-                    self.control.event = 0;
-                    self.control.halted = 0;
+                    self.control[0].event = 0;
+                    self.control[0].halted = 0;
                     self.write_control(gpu);
                     self.write_args(gpu);
                     continue;
@@ -768,21 +874,28 @@ impl GpuSimulation {
     /// article's dt takes billions of steps): past 2³¹ its count moves into `base_steps`
     /// and the phase start with it.
     fn rebase_steps(&mut self, gpu: &Gpu) {
-        let c = &mut self.control;
-        if c.step < 1 << 31 {
+        let step = self.control[0].step;
+        if step < 1 << 31 {
             return;
         }
-        self.base_steps += c.step as u64;
-        c.phase_start = c.phase_start.wrapping_sub(c.step);
-        c.step = 0;
+        self.base_steps += step as u64;
+        for c in &mut self.control {
+            c.phase_start = c.phase_start.wrapping_sub(step);
+        }
+        self.control[0].step = 0;
         self.write_control(gpu);
     }
 
-    /// The control state as the host sees it after the last read-back.
+    /// The control state as the host sees it after the last read-back (of tablet 0).
     pub fn control_state(&self) -> ControlState {
-        let c = &self.control;
+        self.tablet_control(0)
+    }
+
+    /// The control state of tablet `t` after the last read-back.
+    pub fn tablet_control(&self, t: usize) -> ControlState {
+        let c = &self.control[t];
         ControlState {
-            step: self.base_steps + c.step as u64,
+            step: self.base_steps + self.control[0].step as u64,
             phase: phase_of_code(c.phase),
             phase_start: (self.base_steps as i64 + c.phase_start as i32 as i64) as u64,
             turn_steps: c.turn_steps as u64,
@@ -794,23 +907,36 @@ impl GpuSimulation {
 
     /// Clears a halt and sets the control state (phase, event, …) from the host.
     pub fn set_control(&mut self, gpu: &Gpu, state: &ControlState) {
-        let c = &mut self.control;
+        self.set_tablet_control(gpu, 0, state);
+    }
+
+    /// Sets tablet `t`'s control state (phase, event, …) from the host; the device stays
+    /// halted while any tablet's event is still set.
+    pub fn set_tablet_control(&mut self, gpu: &Gpu, t: usize, state: &ControlState) {
+        let c = &mut self.control[t];
         c.phase = state.phase as u32;
         c.phase_start = (state.phase_start as i64 - self.base_steps as i64) as u32;
         c.turn_steps = state.turn_steps as u32;
         c.event = event_code(state.event);
-        c.halted = state.event.is_some() as u32;
         c.peak_pressure = state.peak_pressure_pa as f32;
         c.pressure = state.pressure_pa as f32;
+        let pending = self.control.iter().any(|c| c.event != 0);
+        self.control[0].halted = pending as u32;
         self.write_control(gpu);
         self.write_args(gpu);
     }
 
     /// Replaces the walls (enabled flags, positions, velocities).
     pub fn set_walls(&self, gpu: &Gpu, walls: &crate::engine::state::Walls) {
+        self.set_tablet_walls(gpu, 0, walls);
+    }
+
+    /// Replaces tablet `t`'s walls.
+    pub fn set_tablet_walls(&self, gpu: &Gpu, t: usize, walls: &crate::engine::state::Walls) {
         let w: Vec<GpuWall> = walls.iter().map(GpuWall::from).collect();
+        let at = (t * NUM_WALLS * std::mem::size_of::<GpuWall>()) as u64;
         gpu.queue
-            .write_buffer(&self.b.walls, 0, bytemuck::cast_slice(&w));
+            .write_buffer(&self.b.walls, at, bytemuck::cast_slice(&w));
     }
 
     /// Grows the list buffers to hold `needed` entries with headroom, keeping the current
@@ -852,14 +978,12 @@ impl GpuSimulation {
         self.b.new_entries = zeroed(gpu, "new entries", capacity as usize, entry);
         self.capacity = capacity;
         self.list.capacity = capacity;
-        self.control_params.groups_commit = commit_groups(self.n, capacity);
+        for cp in &mut self.control_params {
+            cp.groups_commit = commit_groups(self.n, capacity);
+        }
         gpu.queue
             .write_buffer(&self.b.list, 0, bytemuck::bytes_of(&self.list));
-        gpu.queue.write_buffer(
-            &self.b.control_params,
-            0,
-            bytemuck::bytes_of(&self.control_params),
-        );
+        self.write_control_params(gpu);
         self.binds = make_binds(gpu, &self.kernels, &self.b);
         Ok(())
     }
@@ -874,6 +998,11 @@ impl GpuSimulation {
     /// One update of the swell stage (shaders/swell.wgsl), then a rebuild of the
     /// neighbour list with the new radii.
     pub fn swell(&mut self, gpu: &Gpu, step: &crate::engine::cpu::SwellStep<'_>) -> Result<()> {
+        if self.tablets() > 1 {
+            return Err(Error::Run(
+                "the swell stage runs on a single tablet, not on a GPU batch".into(),
+            ));
+        }
         if self
             .swelling
             .as_ref()
@@ -986,14 +1115,12 @@ impl GpuSimulation {
                 _pad: [0; 3],
             }),
         );
-        self.control_params.groups_cells = stride_groups(grid.n_cells as u64 + 1);
-        self.control_params.blocks_cells = groups(grid.n_cells as u64, SCAN_BLOCK);
-        gpu.queue.write_buffer(
-            &self.b.control_params,
-            0,
-            bytemuck::bytes_of(&self.control_params),
-        );
-        if self.control.halted == 0 {
+        for cp in &mut self.control_params {
+            cp.groups_cells = stride_groups(grid.n_cells as u64 + 1);
+            cp.blocks_cells = groups(grid.n_cells as u64, SCAN_BLOCK);
+        }
+        self.write_control_params(gpu);
+        if self.control[0].halted == 0 {
             self.write_args(gpu);
         }
     }
@@ -1002,9 +1129,9 @@ impl GpuSimulation {
     /// buffers if needed), whatever the displacement.
     pub fn rebuild(&mut self, gpu: &Gpu) -> Result<()> {
         loop {
-            self.control.rebuild = 1;
-            self.control.halted = 0;
-            self.control.event = 0;
+            self.control[0].rebuild = 1;
+            self.control[0].halted = 0;
+            self.control[0].event = 0;
             self.write_control(gpu);
             self.write_args(gpu);
             let mut encoder = gpu
@@ -1019,7 +1146,7 @@ impl GpuSimulation {
                 self.grow_list(gpu, c.needed)?;
                 continue;
             }
-            self.control.rebuild = 0;
+            self.control[0].rebuild = 0;
             self.write_control(gpu);
             self.write_args(gpu);
             return Ok(());
@@ -1068,27 +1195,35 @@ impl GpuSimulation {
         Ok(())
     }
 
-    /// The reduce stage over the current wall reactions and positions, read back.
+    /// The reduce stage over the current wall reactions and positions, read back (tablet
+    /// 0's totals).
     pub fn reduce(&self, gpu: &Gpu) -> Result<GpuReduction> {
         let mut encoder = gpu
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("reduce"),
             });
-        self.kernels.reduce_partials.dispatch(
-            gpu,
-            &mut encoder,
-            &self.binds.reduce_partials,
-            self.n,
-        )?;
-        self.kernels
-            .reduce_final
-            .dispatch(gpu, &mut encoder, &self.binds.reduce_final, 1)?;
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("reduce"),
+                timestamp_writes: None,
+            });
+            self.kernels.reduce_partials.record(
+                &mut pass,
+                &self.binds.reduce_partials,
+                self.reduce_groups,
+            );
+            self.kernels.reduce_final.record(
+                &mut pass,
+                &self.binds.reduce_final,
+                self.tablets() as u32,
+            );
+        }
         gpu.queue.submit([encoder.finish()]);
         self.last_reduction(gpu)
     }
 
-    /// The reduction of the last step, read back.
+    /// The reduction of the last step, read back (tablet 0's totals).
     pub fn last_reduction(&self, gpu: &Gpu) -> Result<GpuReduction> {
         Ok(read_buffer::<GpuReduction>(gpu, &self.b.reduction)?[0])
     }
@@ -1141,54 +1276,102 @@ impl GpuSimulation {
                 .collect(),
             ref_pos: (0..n).map(|i| ds_vec(&ref_hi[i], &ref_lo[i])).collect(),
             ref_radius: ref_hi[..n].iter().map(|r| r[3] as f64).collect(),
-            builds: self.base_builds + self.control.builds as u64,
+            builds: self.base_builds[0] + self.control[0].builds as u64,
         })
     }
 
     /// Copies the device state into `sim` (positions, velocities, list and histories,
     /// walls, the last step's wall totals, step count and time).
     pub fn download(&mut self, gpu: &Gpu, sim: &mut Simulation) -> Result<()> {
-        let n = self.n as usize;
+        self.download_tablets(gpu, std::slice::from_mut(sim))
+    }
+
+    /// Copies the device state of each tablet into its simulation (`sims[t]` for tablet
+    /// t, as uploaded): particles, its part of the list (partners as its own indices),
+    /// its walls and wall totals, step count and time.
+    pub fn download_tablets(&mut self, gpu: &Gpu, sims: &mut [Simulation]) -> Result<()> {
+        if sims.len() != self.tablets.len()
+            || sims
+                .iter()
+                .zip(&self.tablets)
+                .any(|(s, r)| s.particles.len() != r.count as usize)
+        {
+            return Err(Error::Run(format!(
+                "download into {} simulations that do not match the {} uploaded tablets",
+                sims.len(),
+                self.tablets.len()
+            )));
+        }
         self.read_control(gpu)?;
         let hi: Vec<[f32; 4]> = read_buffer(gpu, &self.b.pos_hi)?;
         let lo: Vec<[f32; 4]> = read_buffer(gpu, &self.b.pos_lo)?;
         let vel: Vec<[f32; 4]> = read_buffer(gpu, &self.b.vel)?;
         let omega: Vec<[f32; 4]> = read_buffer(gpu, &self.b.omega)?;
-        let p = &mut sim.particles;
         let dry: Vec<[f32; 2]> = read_buffer(gpu, &self.b.dry)?;
-        for i in 0..n {
-            p.pos[i] = ds_vec(&hi[i], &lo[i]);
-            p.vel[i] = dvec(&vel[i]);
-            p.omega[i] = dvec(&omega[i]);
-            p.radius[i] = hi[i][3] as f64;
-            p.mass[i] = vel[i][3] as f64;
-            p.inertia[i] = omega[i][3] as f64;
-            p.wetted[i] = dry[i][1] != 0.0;
-        }
-        sim.neighbours = self.read_list(gpu)?;
+        let offsets: Vec<u32> = read_buffer(gpu, &self.b.offsets)?;
+        let entries: Vec<GpuEntry> = read_buffer(gpu, &self.b.entries)?;
+        let ref_hi: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_hi)?;
+        let ref_lo: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_lo)?;
         let wall_hist: Vec<GpuEntry> = read_buffer(gpu, &self.b.wall_hist)?;
-        for (i, h) in sim.wall_history.iter_mut().enumerate() {
-            for (k, slot) in h.iter_mut().enumerate() {
-                *slot = wall_hist[NUM_WALLS * i + k].history();
-            }
-        }
         let walls: Vec<GpuWall> = read_buffer(gpu, &self.b.walls)?;
-        for (w, g) in sim.walls.iter_mut().zip(&walls) {
-            w.position_m = g.position as f64 + g.position_lo as f64;
-            w.velocity_m_per_s = g.velocity as f64;
-            w.enabled = g.enabled != 0;
+        let totals: Vec<GpuReduction> = read_buffer(gpu, &self.b.reduction)?;
+        let steps = self.base_steps + self.control[0].step as u64;
+        for (t, sim) in sims.iter_mut().enumerate() {
+            let range = self.tablets[t];
+            let o = range.first as usize;
+            let m = range.count as usize;
+            let p = &mut sim.particles;
+            for i in 0..m {
+                let g = o + i;
+                p.pos[i] = ds_vec(&hi[g], &lo[g]);
+                p.vel[i] = dvec(&vel[g]);
+                p.omega[i] = dvec(&omega[g]);
+                p.radius[i] = hi[g][3] as f64;
+                p.mass[i] = vel[g][3] as f64;
+                p.inertia[i] = omega[g][3] as f64;
+                p.wetted[i] = dry[g][1] != 0.0;
+            }
+            let base = offsets[o];
+            let end = offsets[o + m];
+            sim.neighbours = NeighbourList {
+                offsets: offsets[o..=o + m].iter().map(|k| k - base).collect(),
+                entries: entries[base as usize..end as usize]
+                    .iter()
+                    .map(|e| NeighbourEntry {
+                        partner: e.partner - o as u32,
+                        history: e.history(),
+                    })
+                    .collect(),
+                ref_pos: (o..o + m).map(|g| ds_vec(&ref_hi[g], &ref_lo[g])).collect(),
+                ref_radius: ref_hi[o..o + m].iter().map(|r| r[3] as f64).collect(),
+                builds: self.base_builds[t] + self.control[0].builds as u64,
+            };
+            for (i, h) in sim.wall_history.iter_mut().enumerate() {
+                for (k, slot) in h.iter_mut().enumerate() {
+                    *slot = wall_hist[NUM_WALLS * (o + i) + k].history();
+                }
+            }
+            for (w, g) in sim.walls.iter_mut().zip(&walls[NUM_WALLS * t..]) {
+                w.position_m = g.position as f64 + g.position_lo as f64;
+                w.velocity_m_per_s = g.velocity as f64;
+                w.enabled = g.enabled != 0;
+            }
+            let r = &totals[t];
+            let mut wt = WallTotals::default();
+            for k in 0..NUM_WALLS {
+                wt.force[k] = dvec(&r.wall[k]);
+                wt.contacts[k] = r.wall[k][3] as u32;
+            }
+            wt.die_radial_n = r.die_radial as f64;
+            sim.wall_totals = wt;
+            sim.steps = steps;
+            sim.time_s = steps as f64 * self.dt_s;
         }
-        let r = self.last_reduction(gpu)?;
-        let mut totals = WallTotals::default();
-        for k in 0..NUM_WALLS {
-            totals.force[k] = dvec(&r.wall[k]);
-            totals.contacts[k] = r.wall[k][3] as u32;
-        }
-        totals.die_radial_n = r.die_radial as f64;
-        sim.wall_totals = totals;
-        sim.steps = self.base_steps + self.control.step as u64;
-        sim.time_s = sim.steps as f64 * self.dt_s;
-        self.refit_grid(gpu, &sim.particles.pos);
+        let all: Vec<DVec3> = sims
+            .iter()
+            .flat_map(|s| s.particles.pos.iter().copied())
+            .collect();
+        self.refit_grid(gpu, &all);
         Ok(())
     }
 }
@@ -1277,6 +1460,7 @@ fn make_binds(gpu: &Gpu, k: &Kernels, b: &Buffers) -> Binds {
         (6, &b.sorted),
         (9, &b.new_offsets),
         (10, &b.new_entries),
+        (15, &b.info),
     ];
     let mut fill = search.to_vec();
     fill.extend([(7, &b.offsets), (8, &b.entries)]);
@@ -1359,21 +1543,22 @@ fn make_binds(gpu: &Gpu, k: &Kernels, b: &Buffers) -> Binds {
                 &b.params, &b.pos_hi, &b.pos_lo, &b.vel, &b.omega, &b.force, &b.torque, &b.walls,
             ],
         ),
-        reduce_partials: k.reduce_partials.bind(
+        reduce_partials: k.reduce_partials.bind_at(
             gpu,
             &[
-                &b.params,
-                &b.wall_force,
-                &b.pos_hi,
-                &b.pos_lo,
-                &b.ref_hi,
-                &b.ref_lo,
-                &b.partials,
+                (0, &b.params),
+                (1, &b.wall_force),
+                (2, &b.pos_hi),
+                (3, &b.pos_lo),
+                (4, &b.ref_hi),
+                (5, &b.ref_lo),
+                (6, &b.partials),
+                (8, &b.tablets),
             ],
         ),
         reduce_final: k
             .reduce_final
-            .bind_at(gpu, &[(0, &b.params), (6, &b.partials), (7, &b.reduction)]),
+            .bind_at(gpu, &[(6, &b.partials), (7, &b.reduction), (8, &b.tablets)]),
         control: k.control.bind(
             gpu,
             &[&b.control_params, &b.ctrl, &b.reduction, &b.walls, &b.args],
