@@ -323,4 +323,13 @@ fn swell_from_an_ejected_tablet_file_swells_it_without_bursting() {
     assert!(last[13] < 0.05, "it does not burst: eroded {}", last[13]);
     let summary = std::fs::read_to_string(dir.path().join("s/summary.json")).unwrap();
     assert!(summary.contains("\"swelling\"") && !summary.contains("\"compaction\""));
+    // ParaView frames: four of the compaction; the swelling's at 0, 1 and 3 s (the default
+    // times up to the end, 3 s being the last output).
+    let vtu = |run: &str, name: &str| {
+        let pvd = std::fs::read_to_string(dir.path().join(run).join("vtu").join(name)).unwrap();
+        pvd.matches("<DataSet ").count()
+    };
+    assert_eq!(vtu("c", "compaction.pvd"), 4);
+    assert_eq!(vtu("s", "disintegration.pvd"), 3);
+    assert!(dir.path().join("s/vtu/disintegration_002.vtu").exists());
 }

@@ -48,6 +48,30 @@ pub struct Config {
     /// Pore-structure analysis of the disintegrating tablet (SPEC §10).
     #[serde(default)]
     pub analysis: crate::analysis::study::AnalysisSpec,
+    /// Optional outputs of a run.
+    #[serde(default)]
+    pub output: OutputSpec,
+}
+
+/// The `[output]` settings: ParaView particle snapshots.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputSpec {
+    /// Write `vtu/`: `.vtu` particle frames with `.pvd` time series, for the compaction
+    /// (loose packing, peak, after unloading, after ejection) and the disintegration.
+    pub vtu: bool,
+    /// Process times (s) of the disintegration frames (each the first output at or after
+    /// it); the last output is always one.
+    pub vtu_times_s: Vec<f64>,
+}
+
+impl Default for OutputSpec {
+    fn default() -> Self {
+        OutputSpec {
+            vtu: true,
+            vtu_times_s: vec![0.0, 1.0, 3.0, 5.0, 10.0, 20.0],
+        }
+    }
 }
 
 fn default_name() -> String {
@@ -591,6 +615,18 @@ impl Config {
         positive("numerics.porosity_voxel_m", n.porosity_voxel_m)?;
         non_negative("numerics.gravity_m_per_s2", n.gravity_m_per_s2)?;
         self.analysis.check()?;
+        if let Some(t) = self
+            .output
+            .vtu_times_s
+            .iter()
+            .find(|t| !(t.is_finite() && **t >= 0.0))
+        {
+            return Err(Error::invalid(
+                "output.vtu_times_s",
+                t,
+                "times must be finite and ≥ 0 s",
+            ));
+        }
 
         let (materials, counts) = self.resolve_formulation()?;
         let contacts: Vec<MaterialContact> = materials.iter().map(|m| m.contact).collect();

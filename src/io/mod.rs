@@ -8,6 +8,7 @@ pub mod profile;
 pub mod series;
 pub mod snapshot;
 pub mod svg;
+pub mod vtu;
 
 use std::path::{Path, PathBuf};
 

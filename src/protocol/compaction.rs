@@ -18,6 +18,8 @@ use crate::engine::state::{die_walls, Particles, DIE_WALL, LOWER_PUNCH, UPPER_PU
 use crate::engine::{Device, Engine, Simulation};
 use crate::error::{Error, Result};
 use crate::io::series::Series;
+use crate::io::vtu::ParticleFrame;
+use crate::protocol::disintegration::particle_frame;
 use crate::protocol::progress::Progress;
 
 /// Quantile of ρ + r used as the tablet radius out of the die (SPEC §13).
@@ -78,6 +80,9 @@ pub struct CompactionOutcome {
     pub series: Series,
     pub summary: CompactionSummary,
     pub sim: Simulation,
+    /// ParaView frames (with `output.vtu`): the loose packing, the peak, after unloading,
+    /// after ejection.
+    pub frames: Vec<ParticleFrame>,
 }
 
 /// Columns of the compaction time series.
@@ -237,6 +242,8 @@ struct Protocol<'s> {
     after_unloading: Option<StagePorosity>,
     /// Whether the ejected tablet settled before the ejection's time was up.
     settled: bool,
+    /// ParaView frames so far (with `output.vtu`).
+    frames: Vec<ParticleFrame>,
     progress: Progress,
 }
 
@@ -302,7 +309,7 @@ impl<'s> Protocol<'s> {
         let sim = Simulation::new(packing, walls, setup.pairs.clone(), params);
         let estimate = (profile.stroke_time_s * 1.3 / dt) as u64
             + (cfg.compaction.ejection_min_time_s / dt) as u64;
-        let protocol = Protocol {
+        let mut protocol = Protocol {
             setup,
             punch,
             output_every: ((cfg.numerics.output_interval_s / dt).round() as u64).max(1),
@@ -312,9 +319,18 @@ impl<'s> Protocol<'s> {
             at_peak: None,
             after_unloading: None,
             settled: false,
+            frames: Vec::new(),
             progress: Progress::new("compaction", estimate, show_progress),
         };
+        protocol.frame(&sim);
         Ok((protocol, sim))
+    }
+
+    /// Keeps a ParaView frame of `sim` (with `output.vtu`; the particles are dry).
+    fn frame(&mut self, sim: &Simulation) {
+        if self.setup.config.output.vtu {
+            self.frames.push(particle_frame(sim, sim.time_s, None));
+        }
     }
 
     /// Steps to advance before the next output from step `step`.
@@ -336,6 +352,7 @@ impl<'s> Protocol<'s> {
             Some(Event::TargetReached) => {
                 self.at_peak = Some((sim.time_s, stage_porosity(sim, die_r, 0, voxel)));
                 self.phase = Phase::Unloading;
+                self.frame(sim);
                 Ok(Reaction {
                     control: ControlState { event: None, ..*c },
                     eject: false,
@@ -351,6 +368,7 @@ impl<'s> Protocol<'s> {
             Some(Event::LostContact) => {
                 self.after_unloading = Some(stage_porosity(sim, die_r, 1, voxel));
                 self.phase = Phase::Ejection;
+                self.frame(sim);
                 self.ejection_start = c.step as f64 * cfg.numerics.dt_s;
                 Ok(Reaction {
                     control: ControlState {
@@ -426,8 +444,14 @@ impl<'s> Protocol<'s> {
     }
 
     /// The outcome from the final state; `peak_pressure_pa` from the control stage.
-    fn finish(self, sim: Simulation, peak_pressure_pa: f64, device: &Device) -> CompactionOutcome {
+    fn finish(
+        mut self,
+        sim: Simulation,
+        peak_pressure_pa: f64,
+        device: &Device,
+    ) -> CompactionOutcome {
         self.progress.finish();
+        self.frame(&sim);
         let cfg = &self.setup.config;
         let after_ejection =
             stage_porosity(&sim, cfg.die.radius_m, 2, cfg.numerics.porosity_voxel_m);
@@ -459,6 +483,7 @@ impl<'s> Protocol<'s> {
             series: self.series,
             summary,
             sim,
+            frames: self.frames,
         }
     }
 }

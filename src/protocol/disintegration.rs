@@ -19,6 +19,7 @@ use crate::engine::state::{DIE_WALL, LOWER_PUNCH, UPPER_PUNCH};
 use crate::engine::{Device, Engine, Simulation};
 use crate::error::{Error, Result};
 use crate::io::series::Series;
+use crate::io::vtu::ParticleFrame;
 use crate::physics::front::FrontModel;
 use crate::physics::geometry::equivalent_radius;
 use crate::physics::luding::luding_normal_force;
@@ -93,6 +94,8 @@ pub struct SwellOutcome {
     pub pores: Option<PoreStudy>,
     /// The states the pore study saw at its profile and map times, and the first and last.
     pub snapshots: Vec<Snapshot>,
+    /// ParaView frames (with `output.vtu`) at `output.vtu_times_s` and the last output.
+    pub frames: Vec<ParticleFrame>,
 }
 
 /// A tablet state kept for `tabletdem analyze` (written under `snapshots/`).
@@ -136,14 +139,13 @@ pub fn maps_on(
     }
 }
 
-/// Contact statistics of a state: mean and largest interparticle normal force (N) over the
-/// touching pairs, from each contact's history (the law evaluated without advancing it).
-pub fn normal_force_stats(sim: &Simulation) -> (f64, f64) {
+/// Calls `visit(i, j, |Fn|)` for every touching pair i < j of a state, with the normal
+/// force from the contact's history (the law evaluated without advancing it).
+fn touching_pairs(sim: &Simulation, mut visit: impl FnMut(usize, usize, f64)) {
     let p = &sim.particles;
     let nl = &sim.neighbours;
-    let (mut sum, mut max, mut count) = (0.0, 0.0f64, 0usize);
     if nl.offsets.len() != p.len() + 1 {
-        return (0.0, 0.0);
+        return;
     }
     for i in 0..p.len() {
         for e in nl.of(i) {
@@ -159,13 +161,67 @@ pub fn normal_force_stats(sim: &Simulation) -> (f64, f64) {
             let law = &sim.pairs.pair(p.material[i], p.material[j]).luding;
             let r_star = equivalent_radius(p.radius[i], p.radius[j]);
             let mut h = e.history.normal;
-            let f = luding_normal_force(overlap, r_star, law, &mut h).abs();
-            sum += f;
-            max = max.max(f);
-            count += 1;
+            visit(
+                i,
+                j,
+                luding_normal_force(overlap, r_star, law, &mut h).abs(),
+            );
         }
     }
+}
+
+/// Contact statistics of a state: mean and largest interparticle normal force (N) over the
+/// touching pairs, from each contact's history (the law evaluated without advancing it).
+pub fn normal_force_stats(sim: &Simulation) -> (f64, f64) {
+    let (mut sum, mut max, mut count) = (0.0, 0.0f64, 0usize);
+    touching_pairs(sim, |_, _, f| {
+        sum += f;
+        max = max.max(f);
+        count += 1;
+    });
     (if count > 0 { sum / count as f64 } else { 0.0 }, max)
+}
+
+/// A ParaView frame of a state at `time_s`; `swelling` (the materials' swelling properties
+/// and the water density) gives each particle's uptake Q, which is 1 without it (dry).
+pub fn particle_frame(
+    sim: &Simulation,
+    time_s: f64,
+    swelling: Option<(&[SwellingMaterial], f64)>,
+) -> ParticleFrame {
+    let p = &sim.particles;
+    let n = p.len();
+    let mut contacts = vec![0u32; n];
+    let mut normal_force_n = vec![0.0; n];
+    touching_pairs(sim, |i, j, f| {
+        contacts[i] += 1;
+        contacts[j] += 1;
+        normal_force_n[i] += f;
+        normal_force_n[j] += f;
+    });
+    let uptake_q = (0..n)
+        .map(|i| {
+            swelling.map_or(1.0, |(m, water)| {
+                uptake(
+                    p.radius[i],
+                    p.radius_dry[i],
+                    &m[p.material[i] as usize],
+                    water,
+                )
+            })
+        })
+        .collect();
+    ParticleFrame {
+        time_s,
+        pos: p.pos.clone(),
+        radius_m: p.radius.clone(),
+        radius_dry_m: p.radius_dry.clone(),
+        material: p.material.clone(),
+        wetted: p.wetted.clone(),
+        uptake_q,
+        contacts,
+        normal_force_n,
+    }
 }
 
 /// Swelling properties of the setup's materials, in material order.
@@ -255,6 +311,13 @@ pub fn disintegrate(
         study.observe(&snap.state(), &mut maps)?;
         snapshots.push(snap);
     }
+    let swelling_props = Some((materials.as_slice(), water));
+    let vtu = &cfg.output;
+    let mut frames = Vec::new();
+    if vtu.vtu && !vtu.vtu_times_s.is_empty() {
+        frames.push(particle_frame(&sim, 0.0, swelling_props));
+    }
+    let mut last_output_t = 0.0;
     let mut engine = Engine::new(device, sim, None, ControlState::default())?;
     engine.set_max_radius(r_limit, skin)?;
 
@@ -374,6 +437,14 @@ pub fn disintegrate(
             };
             (porosity, wetted_porosity)
         });
+        let wanted = vtu
+            .vtu_times_s
+            .iter()
+            .any(|&w| w > 0.0 && t >= w - 1e-9 * interval && last_output_t < w - 1e-9 * interval);
+        if vtu.vtu && !vtu.vtu_times_s.is_empty() && (wanted || last) {
+            frames.push(particle_frame(sim, t, swelling_props));
+        }
+        last_output_t = t;
         let (mean_f, max_f) = normal_force_stats(sim);
         let clusters = contact_clusters(p, &sim.neighbours);
         let largest_mass = clusters.largest().map_or(0.0, |big| {
@@ -481,5 +552,6 @@ pub fn disintegrate(
         sim,
         pores: study,
         snapshots,
+        frames,
     })
 }

@@ -16,6 +16,7 @@ use crate::engine::Simulation;
 use crate::engine::{Backend, Device};
 use crate::error::{Error, Result};
 use crate::io::packing::{read_packing, write_packing};
+use crate::io::vtu::write_frames;
 use crate::io::{check_output_dir, prepare_output_dir, write_atomic, write_json};
 use crate::physics::geometry::equivalent_radius;
 use crate::physics::timestep::StepCheck;
@@ -184,6 +185,9 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     } else {
         let outcome = compact(setup, packing, &device, opts.progress)?;
         write_compaction_series(setup, &outcome, &opts.output)?;
+        if cfg.output.vtu {
+            write_frames(&opts.output.join("vtu"), "compaction", &outcome.frames)?;
+        }
         // The ejected tablet, re-usable with `tabletdem swell --from` (without histories).
         write_packing(
             &opts.output.join("ejected.csv"),
@@ -195,6 +199,9 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     let swelling = if swell {
         let out = disintegrate(setup, tablet, &device, opts.progress)?;
         write_swelling_series(setup, &out, &opts.output)?;
+        if cfg.output.vtu {
+            write_frames(&opts.output.join("vtu"), "disintegration", &out.frames)?;
+        }
         let names: Vec<String> = setup.materials.iter().map(|m| m.name.clone()).collect();
         let notes = vec![format!(
             "tabletdem {} pore analysis of {:?}: times are process times (s)",
