@@ -7,6 +7,7 @@ pub mod compaction;
 pub mod disintegration;
 pub mod packing;
 pub mod progress;
+pub mod report;
 pub mod run;
 pub mod sizes;
 

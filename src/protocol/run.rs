@@ -28,6 +28,7 @@ use crate::protocol::disintegration::{disintegrate, SwellOutcome, SwellSummary};
 use crate::protocol::packing::{
     from_packed, generate_packing, measure_packing, to_packed, PackingReport, Placement,
 };
+use crate::protocol::report::{write_compaction_plots, write_report, write_swelling_plots};
 
 /// Options of a run.
 #[derive(Debug, Clone)]
@@ -185,6 +186,7 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     } else {
         let outcome = compact(setup, packing, &device, opts.progress)?;
         write_compaction_series(setup, &outcome, &opts.output)?;
+        write_compaction_plots(&outcome.series, &opts.output)?;
         if cfg.output.vtu {
             write_frames(&opts.output.join("vtu"), "compaction", &outcome.frames)?;
         }
@@ -199,6 +201,7 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     let swelling = if swell {
         let out = disintegrate(setup, tablet, &device, opts.progress)?;
         write_swelling_series(setup, &out, &opts.output)?;
+        write_swelling_plots(&out.series, &opts.output)?;
         if cfg.output.vtu {
             write_frames(&opts.output.join("vtu"), "disintegration", &out.frames)?;
         }
@@ -230,6 +233,7 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         pores,
     };
     write_json(&opts.output.join("summary.json"), &summary)?;
+    write_report(&opts.output, &summary, &toml)?;
     Ok(summary)
 }
 
