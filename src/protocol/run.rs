@@ -89,12 +89,21 @@ pub struct PoreSummary {
     pub mean_diameter_dry_um_final: f64,
     pub profiles: usize,
     pub map_times_s: Vec<f64>,
+    /// PS/PS0 behind the front at the last analysed output with pores there, and its
+    /// smallest value over the run (1 − it is the largest closure; SPEC §13).
+    pub ps_ratio_behind_front_final: f64,
+    pub ps_ratio_behind_front_min: f64,
 }
 
 impl PoreSummary {
     fn of(study: &PoreStudy) -> PoreSummary {
         let first = study.records.first();
         let last = study.records.last();
+        let behind = study
+            .records
+            .iter()
+            .map(|r| r.ps_ratio_behind_front)
+            .filter(|v| v.is_finite());
         let f =
             |r: Option<&crate::analysis::study::PoreRecord>,
              g: fn(&crate::analysis::study::PoreRecord) -> f64| r.map_or(f64::NAN, g);
@@ -109,6 +118,8 @@ impl PoreSummary {
             mean_diameter_dry_um_final: f(last, |r| r.mean_diameter_dry_um),
             profiles: study.profiles.len(),
             map_times_s: study.maps.iter().map(|m| m.1).collect(),
+            ps_ratio_behind_front_final: behind.clone().next_back().unwrap_or(f64::NAN),
+            ps_ratio_behind_front_min: behind.fold(f64::NAN, f64::min),
         }
     }
 }
