@@ -12,6 +12,7 @@ use tabletdem::io::profile::read_profile;
 use tabletdem::protocol::analyze::{analyze, AnalyzeOptions};
 use tabletdem::protocol::calibrate::{run_calibration, CalibrateOptions, Goal, OneTargetFit};
 use tabletdem::protocol::packing::{generate_packing, to_packed};
+use tabletdem::protocol::reproduce::{self, Scale};
 use tabletdem::protocol::run::{dt_warning, run_compaction, RunOptions, RunSummary, Stages};
 use tabletdem::{Error, Result};
 
@@ -81,6 +82,30 @@ enum Command {
         #[arg(long, value_enum, default_value_t = Backend::Auto)]
         backend: Backend,
     },
+    /// Run the article's study: the six formulations with the published and with
+    /// tabletdem-calibrated k1/kp, compared with Table 8 and Fig. 6 in reproduction.md
+    /// and reproduction.json.
+    Reproduce {
+        /// Size of the tablets: tiny (a smoke test), reduced (2,000 spheres, within an hour
+        /// on 2 CPU cores) or full (the article's tablet, a GPU job).
+        #[arg(long, value_enum, default_value_t = Scale::Reduced)]
+        scale: Scale,
+        /// Formulations to run, comma-separated (default: all six); the calibration always
+        /// runs on ph101_eps15.
+        #[arg(long, value_delimiter = ',')]
+        formulations: Vec<String>,
+        /// K1:KP (N/m) from an earlier calibration, used instead of calibrating.
+        #[arg(long, value_parser = parse_stiffnesses)]
+        calibrated: Option<(f64, f64)>,
+        /// Output directory (default: runs/reproduce-SCALE).
+        #[arg(long)]
+        output: Option<PathBuf>,
+        /// Write into an existing, non-empty output directory.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        common: CommonArgs,
+    },
     /// Calibrate [contact] k1 and kp (SPEC §8): k1 from a measured profile's scaled loading
     /// curve, then kp to the final porosity; or the final porosity at a peak pressure.
     Calibrate {
@@ -95,7 +120,8 @@ enum Command {
         /// PRESSURE_MPA:POROSITY — the final porosity to reach at that peak pressure.
         #[arg(long)]
         target: Vec<tabletdem::protocol::calibrate::Target>,
-        /// With one --target: fit a common scale of k1 and kp (their ratio kept) or kp alone.
+        /// With one --target: fit a common scale of k1 and kp (their ratio kept) or kp alone;
+        /// several --target fit both k1 and kp.
         #[arg(long, value_enum, default_value_t = OneTargetFit::Scale)]
         fit: OneTargetFit,
         /// Output directory (default: runs/NAME-calibration-UNIXTIME).
@@ -357,19 +383,43 @@ fn execute(cli: Cli) -> Result<()> {
             };
             let cal = run_calibration(&setup, &goal, &opts)?;
             println!(
-                "calibrated: k1 = {:.0} N/m, kp = {:.0} N/m (final porosity {:.4}, target {:.4}{}); \
-                 {} candidates; outputs in {}",
-                cal.k1_n_per_m,
-                cal.kp_n_per_m,
-                cal.final_porosity,
-                cal.target_porosity,
-                if cal.rmse.is_finite() {
-                    format!(", scaled-profile RMSE {:.4}", cal.rmse)
-                } else {
-                    String::new()
-                },
+                "calibrated: {}; {} candidates; outputs in {}",
+                cal.describe(),
                 cal.candidates.len(),
                 output.display()
+            );
+            Ok(())
+        }
+        Command::Reproduce {
+            scale,
+            formulations,
+            calibrated,
+            output,
+            force,
+            common,
+        } => {
+            threads(common.threads)?;
+            let output = output.unwrap_or_else(|| reproduce::default_output(scale));
+            let r = reproduce::reproduce(&reproduce::ReproduceOptions {
+                output: output.clone(),
+                force,
+                progress: !common.quiet,
+                backend: common.backend,
+                scale,
+                formulations,
+                calibrated,
+            })?;
+            let calibrated = match &r.calibrated {
+                Ok(c) => format!(
+                    "calibrated k1 = {:.0} N/m, kp = {:.0} N/m",
+                    c.k1_n_per_m, c.kp_n_per_m
+                ),
+                Err(why) => format!("calibration failed ({why})"),
+            };
+            println!(
+                "reproduced {} formulation(s) at scale {scale:?}; {calibrated}; report in {}",
+                r.rows.iter().filter(|row| row.published.is_some()).count(),
+                output.join("reproduction.md").display()
             );
             Ok(())
         }
@@ -479,4 +529,17 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// `K1:KP` in N/m (`--calibrated`).
+fn parse_stiffnesses(s: &str) -> std::result::Result<(f64, f64), String> {
+    let (k1, kp) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?} is not K1:KP (two stiffnesses in N/m)"))?;
+    let parse = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .map_err(|_| format!("{v:?} is not a number (K1:KP in N/m)"))
+    };
+    Ok((parse(k1)?, parse(kp)?))
 }

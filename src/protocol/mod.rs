@@ -8,6 +8,7 @@ pub mod disintegration;
 pub mod packing;
 pub mod progress;
 pub mod report;
+pub mod reproduce;
 pub mod run;
 pub mod sizes;
 
