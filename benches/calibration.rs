@@ -61,21 +61,31 @@ fn round(c: &mut Criterion) {
         }
         _ => eprintln!("no GPU adapter: GPU rounds skipped"),
     }
+    // A candidate too soft to reach the target within the stroke fails, as in a real
+    // round (a failure is a result of the round, not an error of it); say which, once.
+    let probe =
+        compact_batch(&refs, vec![packing.clone(); CANDIDATES], &Device::Cpu).expect("round");
+    for (s, o) in setups.iter().zip(&probe) {
+        if let Err(e) = o {
+            eprintln!(
+                "candidate k1 = {:.0} N/m fails: {e}",
+                s.config.contact.k1_n_per_m
+            );
+        }
+    }
     let mut g = c.benchmark_group("calibration_round_8");
     g.sample_size(10);
     for (name, device) in &devices {
         g.bench_function(format!("{name}_batched"), |b| {
             b.iter(|| {
-                let out =
-                    compact_batch(&refs, vec![packing.clone(); CANDIDATES], device).expect("round");
-                assert!(out.iter().all(|o| o.is_ok()), "every candidate compacts");
+                compact_batch(&refs, vec![packing.clone(); CANDIDATES], device).expect("round")
             })
         });
         g.bench_function(format!("{name}_one_by_one"), |b| {
             b.iter(|| {
-                for s in &refs {
-                    compact(s, packing.clone(), device, false).expect("candidate");
-                }
+                refs.iter()
+                    .map(|s| compact(s, packing.clone(), device, false).is_ok())
+                    .collect::<Vec<_>>()
             })
         });
     }

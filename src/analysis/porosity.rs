@@ -248,10 +248,12 @@ pub fn voxel_porosity(pos: &[DVec3], radius: &[f64], region: &Region, voxel_m: f
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
     Porosity {
+        // A region with no voxel (zero or undefined extent) has no porosity: NaN, never a
+        // false 0.
         porosity: if total > 0 {
             void as f64 / total as f64
         } else {
-            0.0
+            f64::NAN
         },
         voxels: total,
         void_voxels: void,
@@ -437,5 +439,20 @@ mod tests {
         let p = voxel_porosity(&[DVec3::splat(5e-6)], &[1e-3], &region, 1e-6);
         assert_eq!(p.porosity, 0.0);
         assert_eq!(p.voxels, 1000);
+    }
+
+    #[test]
+    fn a_region_without_voxels_has_no_porosity() {
+        // A tablet that fell apart has no measurable top surface: an undefined height.
+        for z1 in [0.0, f64::NAN] {
+            let region = Region::Cylinder {
+                center_xy: glam::DVec2::ZERO,
+                radius_m: 1e-4,
+                z0_m: 0.0,
+                z1_m: z1,
+            };
+            let p = voxel_porosity(&[DVec3::splat(5e-6)], &[1e-5], &region, 1e-6);
+            assert!(p.porosity.is_nan() && p.voxels == 0, "{z1}: {p:?}");
+        }
     }
 }

@@ -141,7 +141,9 @@ pub fn stage_volume(sim: &Simulation, die_radius_m: f64, definition: usize) -> (
             2.0 * mean_d,
             base,
         )
-        .unwrap_or(0.0)
+        // No measurable top surface (the tablet fell apart): an unknown height, not zero,
+        // so the porosity reads NaN rather than a false 0.
+        .unwrap_or(f64::NAN)
     };
     (radius, height)
 }
