@@ -254,11 +254,6 @@ fn figures(dir: &Path, summary: &RunSummary) -> Vec<Figure> {
     out
 }
 
-/// Standard base64 of `bytes` (for the PNG data URIs).
-fn base64(bytes: &[u8]) -> String {
-    crate::io::vtu::base64(bytes)
-}
-
 /// The figure element of `figure` with its file's content inlined.
 fn figure_html(dir: &Path, k: usize, figure: &Figure) -> Result<String> {
     let path = dir.join(&figure.file);
@@ -279,7 +274,7 @@ fn figure_html(dir: &Path, k: usize, figure: &Figure) -> Result<String> {
         format!(
             "<img alt=\"{}\" src=\"data:image/png;base64,{}\">",
             escape(&figure.title),
-            base64(&bytes)
+            crate::io::vtu::base64(&bytes)
         )
     };
     Ok(format!(

@@ -416,6 +416,15 @@ pub fn reproduce(opts: &ReproduceOptions) -> Result<Reproduction> {
     Ok(reproduction)
 }
 
+/// A row's tablet of one parameter set.
+type SetOf = fn(&Row) -> Option<&TabletResult>;
+
+/// The two parameter sets of a row, by name.
+const SETS: [(&str, SetOf); 2] = [
+    ("published", |r| r.published.as_ref()),
+    ("calibrated", |r| r.calibrated.as_ref()),
+];
+
 /// A number with `digits` decimals, or "—".
 fn num(v: Option<f64>, digits: usize) -> String {
     match v {
@@ -433,7 +442,7 @@ fn pp(v: Option<f64>, reference: f64) -> String {
 }
 
 /// The names of `rows` in increasing time to maximum swelling (those with one).
-fn swelling_order(rows: &[&Row], set: fn(&Row) -> Option<&TabletResult>) -> Vec<&'static str> {
+fn swelling_order(rows: &[&Row], set: SetOf) -> Vec<&'static str> {
     let mut timed: Vec<(f64, &'static str)> = rows
         .iter()
         .filter_map(|r| {
@@ -574,13 +583,7 @@ pub fn markdown(r: &Reproduction) -> String {
         );
     }
     let mut verdicts: Vec<String> = Vec::new();
-    for (set, get) in [
-        (
-            "published",
-            (|r: &Row| r.published.as_ref()) as fn(&Row) -> Option<&TabletResult>,
-        ),
-        ("calibrated", |r: &Row| r.calibrated.as_ref()),
-    ] {
+    for (set, get) in SETS {
         let ph101: Vec<&Row> = ["ph101_eps22", "ph101_eps15", "ph101_eps10"]
             .iter()
             .filter_map(|n| r.rows.iter().find(|row| row.article.name == *n))
@@ -633,13 +636,7 @@ pub fn markdown(r: &Reproduction) -> String {
     }
 
     md.push_str("\n## What matches and what does not\n\n");
-    for (set, get) in [
-        (
-            "published",
-            (|r: &Row| r.published.as_ref()) as fn(&Row) -> Option<&TabletResult>,
-        ),
-        ("calibrated", |r: &Row| r.calibrated.as_ref()),
-    ] {
+    for (set, get) in SETS {
         let run: Vec<(&Row, &TabletResult)> = r
             .rows
             .iter()
