@@ -42,6 +42,20 @@ pub enum Error {
     /// A run that failed physically (blow-up, particle escape, …).
     #[error("run failed: {0}")]
     Run(String),
+    /// A checkpoint file that is truncated, corrupted, of another format version or of
+    /// another run.
+    #[error("checkpoint error in {path}: {message}")]
+    Checkpoint { path: String, message: String },
+    /// The run stopped on a signal after writing a checkpoint.
+    #[error(
+        "stopped by {signal} at t = {time_s:e} s: checkpoint written to {checkpoint}; \
+         continue with `tabletdem resume {checkpoint}`"
+    )]
+    Interrupted {
+        signal: &'static str,
+        time_s: f64,
+        checkpoint: PathBuf,
+    },
 }
 
 impl Error {

@@ -13,7 +13,9 @@ use tabletdem::protocol::analyze::{analyze, AnalyzeOptions};
 use tabletdem::protocol::calibrate::{run_calibration, CalibrateOptions, Goal, OneTargetFit};
 use tabletdem::protocol::packing::{generate_packing, to_packed};
 use tabletdem::protocol::reproduce::{self, Scale};
-use tabletdem::protocol::run::{dt_warning, run_compaction, RunOptions, RunSummary, Stages};
+use tabletdem::protocol::run::{
+    dt_warning, resume_run, run_compaction, RunOptions, RunSummary, Stages,
+};
 use tabletdem::{Error, Result};
 
 /// GPU-accelerated DEM of pharmaceutical tablet compaction and disintegration.
@@ -43,6 +45,23 @@ enum Command {
         from: Option<PathBuf>,
         #[command(flatten)]
         run: RunArgs,
+    },
+    /// Continue a run from its checkpoint: a checkpoint file, a run directory or its
+    /// checkpoints/ directory (then the newest checkpoint that reads back). The run goes on
+    /// in its own directory and ends with the outputs it would have had uninterrupted.
+    Resume {
+        /// Checkpoint file, run directory or checkpoints/ directory.
+        checkpoint: PathBuf,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+        /// Engine: `auto`, `gpu` or `cpu` (a run may resume on another engine than the one
+        /// that wrote the checkpoint; only the CPU engine resumes bit for bit).
+        #[arg(long, value_enum, default_value_t = Backend::Auto)]
+        backend: Backend,
     },
     /// Pack, compact, unload and eject a tablet.
     Compact {
@@ -451,6 +470,17 @@ fn execute(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Run { config, run } => run_command(config.as_deref(), run, Stages::Whole),
+        Command::Resume {
+            checkpoint,
+            threads: n,
+            quiet,
+            backend,
+        } => {
+            threads(n)?;
+            let (summary, dir) = resume_run(&checkpoint, backend, !quiet)?;
+            print_summary(&summary, &dir);
+            Ok(())
+        }
         Command::Compact { config, run } => run_command(Some(&config), run, Stages::Compaction),
         Command::Swell {
             config,
@@ -521,9 +551,31 @@ fn run_command(config: Option<&Path>, run: RunArgs, stages: Stages) -> Result<()
     Ok(())
 }
 
+/// Exit status of a run stopped by a signal (128 + SIGTERM, the shells' convention for a
+/// terminated process).
+const EXIT_INTERRUPTED: u8 = 143;
+
+/// SIGINT and SIGTERM ask a checkpointing run to write a checkpoint and stop at its next
+/// output; anything else, or a second signal, ends the process at once.
+fn install_signal_handler() {
+    // ctrlc reports SIGINT, SIGTERM and SIGHUP alike.
+    let _ = ctrlc::set_handler(|| {
+        if !tabletdem::protocol::checkpoint::request_stop(1) {
+            eprintln!("stopped without a checkpoint");
+            std::process::exit(i32::from(EXIT_INTERRUPTED));
+        }
+        eprintln!("signal received: checkpointing at the next output (again to stop at once)");
+    });
+}
+
 fn main() -> ExitCode {
+    install_signal_handler();
     match execute(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e @ Error::Interrupted { .. }) => {
+            eprintln!("{e}");
+            ExitCode::from(EXIT_INTERRUPTED)
+        }
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(2)

@@ -62,7 +62,7 @@ pub const MAX_VOXELS_PER_AXIS: usize = 32_768;
 const CPU_SLAB_BYTES: usize = 64 << 20;
 
 /// A 2-D map, row-major: `values[row * cols + col]`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Map {
     pub rows: usize,
     pub cols: usize,
@@ -77,7 +77,7 @@ impl Map {
 }
 
 /// The three cumulative maps of a cuboid.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PorosityMaps {
     /// Void fraction along z, rows y, columns x.
     pub along_z: Map,

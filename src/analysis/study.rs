@@ -152,7 +152,7 @@ pub struct TabletState<'a> {
 }
 
 /// One analysed time.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PoreRecord {
     pub time_s: f64,
     pub front_depth_m: f64,
@@ -179,12 +179,11 @@ pub struct PoreRecord {
     pub ps_ratio_behind_front: f64,
     pub behind_front_units: usize,
     /// Pore-diameter histogram of the open units (bins of `psd_bin_um` from 0).
-    #[serde(skip)]
     pub histogram: Vec<u64>,
 }
 
 /// A PS/PS0 height profile.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RatioProfile {
     /// Requested and actual (analysed) process time (s).
     pub requested_s: f64,
@@ -199,13 +198,14 @@ pub struct RatioProfile {
 }
 
 /// A t = 0 unit followed through time.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 struct Followed {
     particles: [u32; 4],
     diameter_um: f64,
 }
 
 /// The study of one run: observations in time order.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PoreStudy {
     pub spec: AnalysisSpec,
     pub records: Vec<PoreRecord>,

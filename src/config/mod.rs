@@ -53,7 +53,7 @@ pub struct Config {
     pub output: OutputSpec,
 }
 
-/// The `[output]` settings: ParaView particle snapshots.
+/// The `[output]` settings: ParaView particle snapshots and checkpoints.
 #[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct OutputSpec {
@@ -63,6 +63,11 @@ pub struct OutputSpec {
     /// Process times (s) of the disintegration frames (each the first output at or after
     /// it); the last output is always one.
     pub vtu_times_s: Vec<f64>,
+    /// Write a checkpoint at the first output after this much wall-clock time since the
+    /// last one (s); 0 = never by time. SIGINT/SIGTERM always write one.
+    pub checkpoint_interval_s: f64,
+    /// Also write one every this many outputs of the running stage; 0 = never by count.
+    pub checkpoint_every_outputs: u64,
 }
 
 impl Default for OutputSpec {
@@ -70,6 +75,8 @@ impl Default for OutputSpec {
         OutputSpec {
             vtu: true,
             vtu_times_s: vec![0.0, 1.0, 3.0, 5.0, 10.0, 20.0],
+            checkpoint_interval_s: 600.0,
+            checkpoint_every_outputs: 0,
         }
     }
 }
@@ -627,6 +634,10 @@ impl Config {
                 "times must be finite and ≥ 0 s",
             ));
         }
+        non_negative(
+            "output.checkpoint_interval_s",
+            self.output.checkpoint_interval_s,
+        )?;
 
         let (materials, counts) = self.resolve_formulation()?;
         let contacts: Vec<MaterialContact> = materials.iter().map(|m| m.contact).collect();

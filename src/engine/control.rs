@@ -5,7 +5,7 @@
 
 use std::f64::consts::PI;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::SpeedProfile;
 
@@ -13,7 +13,7 @@ use crate::config::SpeedProfile;
 pub const SPEED_FLOOR_FRACTION: f64 = 0.02;
 
 /// Punch speed profile over the planned stroke.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PunchProfile {
     pub kind: SpeedProfile,
     pub mean_speed_m_per_s: f64,
@@ -42,7 +42,7 @@ impl PunchProfile {
 }
 
 /// The force control of the upper punch.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PunchControl {
     pub profile: PunchProfile,
     /// Die cross-section (m²).
@@ -54,7 +54,7 @@ pub struct PunchControl {
 }
 
 /// Phase of the controlled punch.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Phase {
     /// Moving down with the profile until the target pressure.
     Loading = 0,
@@ -65,7 +65,7 @@ pub enum Phase {
 }
 
 /// What made the control stage halt the engine.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Event {
     /// The punch pressure reached the target; the punch turned.
     TargetReached,
@@ -76,7 +76,7 @@ pub enum Event {
 }
 
 /// State of the control stage.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ControlState {
     /// Steps done since the engine started.
     pub step: u64,

@@ -12,5 +12,5 @@ pub mod pipeline;
 pub mod state;
 
 pub use backend::{Backend, Device, Engine};
-pub use pipeline::Simulation;
+pub use pipeline::{SimState, Simulation};
 pub use state::*;

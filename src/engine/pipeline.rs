@@ -4,6 +4,15 @@ use crate::engine::cpu::{self, CellGrid, Diagnostics, WallTotals};
 use crate::engine::state::{NeighbourList, Particles, SimParams, StepForces, Walls, NUM_WALLS};
 use crate::physics::contact::ContactHistory;
 use crate::physics::params::PairTable;
+use serde::{Deserialize, Serialize};
+
+/// A speed no particle of a tablet reaches unless the integration has blown up (m/s): the
+/// punch moves at 0.01–1 m/s and elastic recovery after ejection throws spheres at well
+/// under 10 m/s, while an unstable step grows speeds geometrically past any bound.
+pub const BLOWUP_SPEED_M_PER_S: f64 = 100.0;
+
+/// A particle farther than this many die radii from the die centre has escaped the domain.
+pub const ESCAPE_FACTOR: f64 = 100.0;
 
 /// A running simulation on the CPU reference engine.
 #[derive(Debug, Clone)]
@@ -23,7 +32,54 @@ pub struct Simulation {
     pub steps: u64,
 }
 
+/// The state of a [`Simulation`] that a checkpoint keeps: everything a step reads before it
+/// writes it. The cell grid and the force buffers are rebuilt (the grid at the next
+/// neighbour rebuild, the forces at the next step) and the pair table comes from the config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimState {
+    pub particles: Particles,
+    pub walls: Walls,
+    pub wall_history: Vec<[ContactHistory; NUM_WALLS]>,
+    pub neighbours: NeighbourList,
+    pub params: SimParams,
+    pub wall_totals: WallTotals,
+    pub time_s: f64,
+    pub steps: u64,
+}
+
 impl Simulation {
+    /// The checkpointed part of the state.
+    pub fn state(&self) -> SimState {
+        SimState {
+            particles: self.particles.clone(),
+            walls: self.walls,
+            wall_history: self.wall_history.clone(),
+            neighbours: self.neighbours.clone(),
+            params: self.params,
+            wall_totals: self.wall_totals,
+            time_s: self.time_s,
+            steps: self.steps,
+        }
+    }
+
+    /// The simulation of a checkpointed state with the pair table `pairs`; no rebuild, so
+    /// it continues exactly where the state was taken.
+    pub fn from_state(state: SimState, pairs: PairTable) -> Simulation {
+        Simulation {
+            particles: state.particles,
+            walls: state.walls,
+            wall_history: state.wall_history,
+            neighbours: state.neighbours,
+            grid: CellGrid::default(),
+            pairs,
+            params: state.params,
+            forces: StepForces::default(),
+            wall_totals: state.wall_totals,
+            time_s: state.time_s,
+            steps: state.steps,
+        }
+    }
+
     /// A simulation of `particles` between `walls`; builds the first neighbour list.
     pub fn new(particles: Particles, walls: Walls, pairs: PairTable, params: SimParams) -> Self {
         let n = particles.len();
@@ -101,6 +157,40 @@ impl Simulation {
         for h in &mut self.wall_history {
             *h = [ContactHistory::default(); NUM_WALLS];
         }
+    }
+
+    /// The first sign of a blow-up, as a message naming the particle: a non-finite
+    /// position or velocity, a speed above [`BLOWUP_SPEED_M_PER_S`], or a position more than
+    /// [`ESCAPE_FACTOR`] × `length_m` (the die radius) from the origin.
+    pub fn blow_up(&self, length_m: f64) -> Option<String> {
+        let p = &self.particles;
+        if let Some(i) = self.first_non_finite() {
+            return Some(format!(
+                "particle {i} has a non-finite state (position {}, velocity {})",
+                p.pos[i], p.vel[i]
+            ));
+        }
+        let (i, v) = p
+            .vel
+            .iter()
+            .map(|v| v.length())
+            .enumerate()
+            .fold((0, 0.0), |a, (i, v)| if v > a.1 { (i, v) } else { a });
+        if v > BLOWUP_SPEED_M_PER_S {
+            return Some(format!(
+                "particle {i} moves at {v:.3e} m/s, above the blow-up bound of \
+                 {BLOWUP_SPEED_M_PER_S} m/s (the time step is too large, or the contact \
+                 stiffness too high for it)"
+            ));
+        }
+        let far = ESCAPE_FACTOR * length_m;
+        (0..p.len()).find(|&i| p.pos[i].length() > far).map(|i| {
+            format!(
+                "particle {i} escaped the domain: at {} m, more than {far:.3e} m from the die \
+                 centre",
+                p.pos[i]
+            )
+        })
     }
 
     /// First particle with a non-finite position or velocity, if any.

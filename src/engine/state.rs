@@ -154,7 +154,7 @@ pub fn die_walls(radius_m: f64, upper_z_m: f64) -> Walls {
 }
 
 /// One entry of a particle's neighbour list: the partner and the contact history.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct NeighbourEntry {
     pub partner: u32,
     pub history: ContactHistory,
@@ -162,7 +162,7 @@ pub struct NeighbourEntry {
 
 /// Verlet neighbour list in CSR form: the entries of particle i are
 /// `entries[offsets[i]..offsets[i+1]]`, sorted by partner id; both directions are stored.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct NeighbourList {
     pub offsets: Vec<u32>,
     pub entries: Vec<NeighbourEntry>,
@@ -197,7 +197,7 @@ pub struct StepForces {
 }
 
 /// Parameters that every stage reads.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SimParams {
     pub dt_s: f64,
     pub gravity: DVec3,

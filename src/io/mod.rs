@@ -1,6 +1,7 @@
 //! Files in and out. Every output is written to a temporary file beside its target and then
 //! renamed, so an interrupted run never leaves a half-written file.
 
+pub mod checkpoint;
 pub mod image;
 pub mod packing;
 pub mod pores;
@@ -31,6 +32,25 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         let _ = std::fs::remove_file(&tmp);
         Error::io("rename into", path, e)
     })
+}
+
+/// Deletes the temporary files that [`write_atomic`] leaves when a process is killed
+/// between writing and renaming (`.NAME.tmp-PID`), anywhere under `dir`. Returns how
+/// many it deleted.
+pub fn remove_stale_temps(dir: &Path) -> Result<usize> {
+    let mut removed = 0;
+    for entry in std::fs::read_dir(dir).map_err(|e| Error::io("read", dir, e))? {
+        let entry = entry.map_err(|e| Error::io("read", dir, e))?;
+        let path = entry.path();
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if path.is_dir() {
+            removed += remove_stale_temps(&path)?;
+        } else if name.starts_with('.') && name.contains(".tmp-") {
+            std::fs::remove_file(&path).map_err(|e| Error::io("remove", &path, e))?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
 }
 
 fn temp_path(path: &Path) -> PathBuf {

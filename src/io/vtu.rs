@@ -13,7 +13,7 @@ use crate::error::Result;
 use crate::io::write_atomic;
 
 /// The particles of one frame with the fields ParaView shows.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ParticleFrame {
     /// Time of the frame (s): simulated time in compaction, process time in disintegration.
     pub time_s: f64,

@@ -10,7 +10,7 @@ use super::luding::{luding_normal_force, LudingParams, NormalHistory};
 use super::params::PairParams;
 
 /// History of one contact; all zero at creation and deleted when the overlap turns negative.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ContactHistory {
     pub normal: NormalHistory,
     /// Stored tangential spring force on the canonical body a (N).

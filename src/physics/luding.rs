@@ -15,7 +15,7 @@ pub struct LudingParams {
 }
 
 /// The normal part of a contact's history (SPEC §4: zero at creation).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NormalHistory {
     /// Largest overlap reached so far, δmax (m).
     pub delta_max: f64,

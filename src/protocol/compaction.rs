@@ -6,7 +6,7 @@
 use std::f64::consts::PI;
 
 use glam::DVec2;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::analysis::clusters::contact_clusters;
 use crate::analysis::height::{radial_extent_quantile, top_surface_height};
@@ -15,10 +15,11 @@ use crate::config::{Setup, SpeedProfile};
 use crate::engine::control::{self, ControlState, Event, PunchControl};
 pub use crate::engine::control::{PunchProfile, SPEED_FLOOR_FRACTION};
 use crate::engine::state::{die_walls, Particles, DIE_WALL, LOWER_PUNCH, UPPER_PUNCH};
-use crate::engine::{Device, Engine, Simulation};
+use crate::engine::{Device, Engine, SimState, Simulation};
 use crate::error::{Error, Result};
 use crate::io::series::Series;
 use crate::io::vtu::ParticleFrame;
+use crate::protocol::checkpoint::{Checkpoints, NoCheckpoints, Stage};
 use crate::protocol::disintegration::particle_frame;
 use crate::protocol::progress::Progress;
 
@@ -30,7 +31,7 @@ pub const RADIUS_QUANTILE: f64 = 0.99;
 pub const HEIGHT_AXIS_FRACTION: f64 = 0.5;
 
 /// Phase of the compaction protocol.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Phase {
     Loading = 0,
     Unloading = 1,
@@ -38,7 +39,7 @@ pub enum Phase {
 }
 
 /// Porosity with the volume it refers to.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StagePorosity {
     pub porosity: f64,
     /// Porosity of the core: inner 80% of the radius and of the height.
@@ -46,11 +47,11 @@ pub struct StagePorosity {
     pub height_m: f64,
     pub radius_m: f64,
     /// How the volume was measured.
-    pub volume: &'static str,
+    pub volume: String,
 }
 
 /// Summary of a compaction (SPEC §7).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CompactionSummary {
     pub peak_pressure_mpa: f64,
     pub target_pressure_mpa: f64,
@@ -71,7 +72,7 @@ pub struct CompactionSummary {
     pub mean_punch_speed_m_per_s: f64,
     pub ejection_settled: bool,
     /// The engine that ran it (`cpu` or `gpu`) and its description.
-    pub backend: &'static str,
+    pub backend: String,
     pub device: String,
 }
 
@@ -188,7 +189,8 @@ pub fn stage_porosity(
             "between punches",
             "in die, measured top",
             "out of die, measured top and r99",
-        ][definition],
+        ][definition]
+            .to_string(),
     }
 }
 
@@ -199,7 +201,25 @@ pub fn compact(
     device: &Device,
     show_progress: bool,
 ) -> Result<CompactionOutcome> {
-    match run_protocol(setup, packing, device, show_progress, false)? {
+    compact_resumable(
+        setup,
+        CompactionStart::Packing(Box::new(packing)),
+        device,
+        show_progress,
+        &mut NoCheckpoints,
+    )
+}
+
+/// Runs the compaction protocol from a packing or a checkpointed state, offering
+/// `checkpoints` the state at every output.
+pub fn compact_resumable(
+    setup: &Setup,
+    start: CompactionStart,
+    device: &Device,
+    show_progress: bool,
+    checkpoints: &mut dyn Checkpoints,
+) -> Result<CompactionOutcome> {
+    match run_protocol(setup, start, device, show_progress, false, checkpoints)? {
         Ended::Ejected(o) => Ok(*o),
         Ended::AtPeak(_) => unreachable!("the full protocol ends after ejection"),
     }
@@ -214,7 +234,15 @@ pub fn load_to_target(
     device: &Device,
     show_progress: bool,
 ) -> Result<Simulation> {
-    match run_protocol(setup, packing, device, show_progress, true)? {
+    let start = CompactionStart::Packing(Box::new(packing));
+    match run_protocol(
+        setup,
+        start,
+        device,
+        show_progress,
+        true,
+        &mut NoCheckpoints,
+    )? {
         Ended::AtPeak(mut sim) => {
             sim.walls[UPPER_PUNCH].velocity_m_per_s = 0.0;
             Ok(*sim)
@@ -247,6 +275,37 @@ struct Protocol<'s> {
     /// ParaView frames so far (with `output.vtu`).
     frames: Vec<ParticleFrame>,
     progress: Progress,
+}
+
+/// A compaction protocol's state at an output step: everything it needs to go on exactly
+/// as it would have (`tabletdem resume`, [`crate::protocol::checkpoint`]).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CompactionState {
+    pub sim: SimState,
+    pub control: ControlState,
+    punch: PunchControl,
+    rows: Vec<Vec<f64>>,
+    phase: Phase,
+    ejection_start: f64,
+    at_peak: Option<(f64, StagePorosity)>,
+    after_unloading: Option<StagePorosity>,
+    settled: bool,
+    frames: Vec<ParticleFrame>,
+}
+
+impl CompactionState {
+    /// The time series so far.
+    pub fn series(&self) -> Series {
+        let mut s = Series::new(&COLUMNS);
+        s.rows.clone_from(&self.rows);
+        s
+    }
+}
+
+/// Where a compaction starts: a loose packing, or a checkpointed state.
+pub enum CompactionStart {
+    Packing(Box<Particles>),
+    Resume(Box<CompactionState>),
 }
 
 /// How the engine reacts to an event the protocol has seen.
@@ -328,6 +387,52 @@ impl<'s> Protocol<'s> {
         Ok((protocol, sim))
     }
 
+    /// The protocol of a checkpointed state, the simulation and the control state it
+    /// continues from.
+    fn resume(
+        setup: &'s Setup,
+        state: CompactionState,
+        show_progress: bool,
+    ) -> (Protocol<'s>, Simulation, ControlState) {
+        let cfg = &setup.config;
+        let dt = cfg.numerics.dt_s;
+        let estimate = (state.punch.profile.stroke_time_s * 1.3 / dt) as u64
+            + (cfg.compaction.ejection_min_time_s / dt) as u64;
+        let mut series = Series::new(&COLUMNS);
+        series.rows = state.rows;
+        let protocol = Protocol {
+            setup,
+            punch: state.punch,
+            output_every: ((cfg.numerics.output_interval_s / dt).round() as u64).max(1),
+            series,
+            phase: state.phase,
+            ejection_start: state.ejection_start,
+            at_peak: state.at_peak,
+            after_unloading: state.after_unloading,
+            settled: state.settled,
+            frames: state.frames,
+            progress: Progress::new("compaction", estimate, show_progress),
+        };
+        let sim = Simulation::from_state(state.sim, setup.pairs.clone());
+        (protocol, sim, state.control)
+    }
+
+    /// The state to checkpoint, with the engine's `sim` and `control`.
+    fn state(&self, sim: &Simulation, control: &ControlState) -> CompactionState {
+        CompactionState {
+            sim: sim.state(),
+            control: *control,
+            punch: self.punch,
+            rows: self.series.rows.clone(),
+            phase: self.phase,
+            ejection_start: self.ejection_start,
+            at_peak: self.at_peak.clone(),
+            after_unloading: self.after_unloading.clone(),
+            settled: self.settled,
+            frames: self.frames.clone(),
+        }
+    }
+
     /// Keeps a ParaView frame of `sim` (with `output.vtu`; the particles are dry).
     fn frame(&mut self, sim: &Simulation) {
         if self.setup.config.output.vtu {
@@ -394,10 +499,10 @@ impl<'s> Protocol<'s> {
     fn record(&mut self, sim: &Simulation) -> Result<bool> {
         let cfg = &self.setup.config;
         let (die_r, voxel) = (cfg.die.radius_m, cfg.numerics.porosity_voxel_m);
-        if let Some(i) = sim.first_non_finite() {
+        if let Some(why) = sim.blow_up(die_r) {
             return Err(Error::Run(format!(
-                "particle {i} has a non-finite state at t = {:e} s (step {})",
-                sim.time_s, sim.steps
+                "blow-up at t = {:e} s (step {}, compaction {:?}): {why}",
+                sim.time_s, sim.steps, self.phase
             )));
         }
         let d = sim.diagnostics();
@@ -466,9 +571,9 @@ impl<'s> Protocol<'s> {
             after_unloading: self
                 .after_unloading
                 .expect("unloading ends before ejection"),
-            after_ejection,
             tablet_height_m: after_ejection.height_m,
             tablet_radius_m: after_ejection.radius_m,
+            after_ejection,
             steps: sim.steps,
             neighbour_builds: sim.neighbours.builds,
             simulated_time_s: sim.time_s,
@@ -478,7 +583,7 @@ impl<'s> Protocol<'s> {
             punch_profile: cfg.compaction.profile,
             mean_punch_speed_m_per_s: cfg.compaction.mean_speed_m_per_s,
             ejection_settled: self.settled,
-            backend: device.kind(),
+            backend: device.kind().to_string(),
             device: device.describe(),
         };
         CompactionOutcome {
@@ -492,13 +597,20 @@ impl<'s> Protocol<'s> {
 
 fn run_protocol(
     setup: &Setup,
-    packing: Particles,
+    start: CompactionStart,
     device: &Device,
     show_progress: bool,
     stop_at_peak: bool,
+    checkpoints: &mut dyn Checkpoints,
 ) -> Result<Ended> {
-    let (mut protocol, sim) = Protocol::prepare(setup, packing, show_progress)?;
-    let mut engine = Engine::new(device, sim, Some(protocol.punch), ControlState::loading(0))?;
+    let (mut protocol, sim, control) = match start {
+        CompactionStart::Packing(packing) => {
+            let (p, s) = Protocol::prepare(setup, *packing, show_progress)?;
+            (p, s, ControlState::loading(0))
+        }
+        CompactionStart::Resume(state) => Protocol::resume(setup, *state, show_progress),
+    };
+    let mut engine = Engine::new(device, sim, Some(protocol.punch), control)?;
     loop {
         let step = engine.control().step;
         engine.advance(protocol.steps_to_output(step))?;
@@ -520,6 +632,11 @@ fn run_protocol(
         }
         if record && protocol.record(engine.sync()?)? {
             break;
+        }
+        if record && checkpoints.due() {
+            let control = *engine.control();
+            let state = protocol.state(engine.sync()?, &control);
+            checkpoints.save(Stage::Compaction(Box::new(state)))?;
         }
     }
     let peak_pressure_pa = engine.control().peak_pressure_pa;

@@ -5,7 +5,7 @@
 //! clock), the simulation running them `time_scaling` times faster.
 
 use glam::{DVec2, DVec3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::analysis::clusters::contact_clusters;
 use crate::analysis::maps::{try_porosity_maps, PorosityMaps};
@@ -16,7 +16,7 @@ use crate::engine::control::ControlState;
 use crate::engine::cpu::SwellStep;
 use crate::engine::gpu::maps::porosity_maps_gpu;
 use crate::engine::state::{DIE_WALL, LOWER_PUNCH, UPPER_PUNCH};
-use crate::engine::{Device, Engine, Simulation};
+use crate::engine::{Device, Engine, SimState, Simulation};
 use crate::error::{Error, Result};
 use crate::io::series::Series;
 use crate::io::vtu::ParticleFrame;
@@ -24,6 +24,7 @@ use crate::physics::front::FrontModel;
 use crate::physics::geometry::equivalent_radius;
 use crate::physics::luding::luding_normal_force;
 use crate::physics::swelling::{max_radius, uptake, SwellingMaterial};
+use crate::protocol::checkpoint::{Checkpoints, NoCheckpoints, Stage};
 use crate::protocol::compaction::stage_volume;
 use crate::protocol::progress::Progress;
 
@@ -99,7 +100,7 @@ pub struct SwellOutcome {
 }
 
 /// A tablet state kept for `tabletdem analyze` (written under `snapshots/`).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Snapshot {
     pub time_s: f64,
     pub pos: Vec<DVec3>,
@@ -237,17 +238,84 @@ pub fn swelling_materials(setup: &Setup) -> Vec<SwellingMaterial> {
         .collect()
 }
 
+/// The disintegration's state after an output, for checkpoints: the engine's state and
+/// everything the loop has gathered.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DisintegrationState {
+    pub sim: SimState,
+    /// Updates done.
+    pub update: u64,
+    base: f64,
+    r0_tablet: f64,
+    h0: f64,
+    top0: f64,
+    d_main: f64,
+    r_limit: f64,
+    study: Option<PoreStudy>,
+    snapshots: Vec<Snapshot>,
+    frames: Vec<ParticleFrame>,
+    last_output_t: f64,
+    rows: Vec<Vec<f64>>,
+}
+
+impl DisintegrationState {
+    /// The time series so far (normalised swelling not yet filled in).
+    pub fn series(&self) -> Series {
+        let mut s = Series::new(&SWELL_COLUMNS);
+        s.rows.clone_from(&self.rows);
+        s
+    }
+
+    /// Process time of the state (s).
+    pub fn process_time_s(&self, setup: &Setup) -> f64 {
+        setup
+            .swelling()
+            .map_or(f64::NAN, |sw| self.update as f64 * sw.update_interval_s)
+    }
+
+    /// Initial tablet height H0 and the D that defines T*.
+    pub fn scales(&self) -> (f64, f64) {
+        (self.h0, self.d_main)
+    }
+}
+
+/// Where a disintegration starts: an ejected tablet, or a checkpointed state.
+pub enum DisintegrationStart {
+    Tablet(Box<Simulation>),
+    Resume(Box<DisintegrationState>),
+}
+
 /// Runs the disintegration protocol on an ejected tablet (die and upper punch are removed).
 pub fn disintegrate(
     setup: &Setup,
-    mut sim: Simulation,
+    sim: Simulation,
     device: &Device,
     show_progress: bool,
 ) -> Result<SwellOutcome> {
-    let sw: SwellingSetup = *setup.swelling()?;
-    let cfg = &setup.config;
-    let die_r = cfg.die.radius_m;
-    let voxel = cfg.numerics.porosity_voxel_m;
+    disintegrate_resumable(
+        setup,
+        DisintegrationStart::Tablet(Box::new(sim)),
+        device,
+        show_progress,
+        &mut NoCheckpoints,
+    )
+}
+
+/// The measured start of a disintegration: the base, the tablet's radius and height, the
+/// initial top surface, D of the main component and the largest radius a particle can
+/// swell to.
+struct Start {
+    base: f64,
+    r0_tablet: f64,
+    h0: f64,
+    top0: f64,
+    d_main: f64,
+    r_limit: f64,
+}
+
+/// Prepares an ejected tablet for swelling and measures its start.
+fn start_swelling(setup: &Setup, sim: &mut Simulation, sw: &SwellingSetup) -> Result<Start> {
+    let die_r = setup.config.die.radius_m;
     let water = sw.water_density_kg_per_m3;
     let materials = swelling_materials(setup);
     sim.walls[UPPER_PUNCH].enabled = false;
@@ -260,13 +328,13 @@ pub fn disintegrate(
         *w = false;
     }
     let base = sim.walls[LOWER_PUNCH].position_m;
-    let (r0_tablet, h0) = stage_volume(&sim, die_r, 2);
-    if h0 <= 0.0 {
+    let (r0_tablet, h0) = stage_volume(sim, die_r, 2);
+    // NaN (no measurable top surface) fails this test too.
+    if h0.is_nan() || h0 <= 0.0 {
         return Err(Error::Run(
             "the tablet has no measurable top surface".into(),
         ));
     }
-    let top0 = base + h0;
     // T* uses D of the component with the largest mass.
     let mut mass_of = vec![0.0; materials.len()];
     for (m, mass) in sim.particles.material.iter().zip(&sim.particles.mass) {
@@ -275,20 +343,40 @@ pub fn disintegrate(
     let main = (0..materials.len())
         .max_by(|&a, &b| mass_of[a].total_cmp(&mass_of[b]))
         .unwrap_or(0);
-    let d_main = materials[main].diffusion_m2_per_s;
     let r_limit = (0..sim.particles.len())
         .map(|i| {
             let m = &materials[sim.particles.material[i] as usize];
             max_radius(sim.particles.radius_dry[i], m, water).max(sim.particles.radius[i])
         })
         .fold(0.0, f64::max);
-    let skin = sim.params.skin_m;
-    let contact_point = sim.params.contact_point;
+    Ok(Start {
+        base,
+        r0_tablet,
+        h0,
+        top0: base + h0,
+        d_main: materials[main].diffusion_m2_per_s,
+        r_limit,
+    })
+}
+
+/// Runs the disintegration protocol from an ejected tablet or a checkpointed state,
+/// offering `checkpoints` the state at every output.
+pub fn disintegrate_resumable(
+    setup: &Setup,
+    start: DisintegrationStart,
+    device: &Device,
+    show_progress: bool,
+    checkpoints: &mut dyn Checkpoints,
+) -> Result<SwellOutcome> {
+    let sw: SwellingSetup = *setup.swelling()?;
+    let cfg = &setup.config;
+    let die_r = cfg.die.radius_m;
+    let voxel = cfg.numerics.porosity_voxel_m;
+    let water = sw.water_density_kg_per_m3;
+    let materials = swelling_materials(setup);
     let analysis = &cfg.analysis;
-    let mut study = analysis
-        .enabled
-        .then(|| PoreStudy::new(analysis.clone(), voxel));
-    let mut snapshots = Vec::new();
+    let swelling_props = Some((materials.as_slice(), water));
+    let vtu = &cfg.output;
     let mut maps = maps_on(device);
     let snapshot_times: Vec<f64> = analysis
         .profile_times_s
@@ -296,32 +384,73 @@ pub fn disintegrate(
         .chain(&analysis.map_times_s)
         .copied()
         .collect();
-    if let Some(study) = &mut study {
-        let snap = Snapshot {
-            time_s: 0.0,
-            pos: sim.particles.pos.clone(),
-            radius: sim.particles.radius.clone(),
-            material: sim.particles.material.clone(),
-            base_z_m: base,
-            top_z_m: top0,
-            radius_m: r0_tablet,
-            front_z_m: None,
-            front_depth_m: 0.0,
-        };
-        study.observe(&snap.state(), &mut maps)?;
-        snapshots.push(snap);
-    }
-    let swelling_props = Some((materials.as_slice(), water));
-    let vtu = &cfg.output;
-    let mut frames = Vec::new();
-    if vtu.vtu && !vtu.vtu_times_s.is_empty() {
-        frames.push(particle_frame(&sim, 0.0, swelling_props));
-    }
-    let mut last_output_t = 0.0;
+    let mut series = Series::new(&SWELL_COLUMNS);
+    let (sim, st, mut study, mut snapshots, mut frames, mut last_output_t, mut update) = match start
+    {
+        DisintegrationStart::Tablet(sim) => {
+            let mut sim = *sim;
+            let st = start_swelling(setup, &mut sim, &sw)?;
+            let mut study = analysis
+                .enabled
+                .then(|| PoreStudy::new(analysis.clone(), voxel));
+            let mut snapshots = Vec::new();
+            if let Some(study) = &mut study {
+                let snap = Snapshot {
+                    time_s: 0.0,
+                    pos: sim.particles.pos.clone(),
+                    radius: sim.particles.radius.clone(),
+                    material: sim.particles.material.clone(),
+                    base_z_m: st.base,
+                    top_z_m: st.top0,
+                    radius_m: st.r0_tablet,
+                    front_z_m: None,
+                    front_depth_m: 0.0,
+                };
+                study.observe(&snap.state(), &mut maps)?;
+                snapshots.push(snap);
+            }
+            let mut frames = Vec::new();
+            if vtu.vtu && !vtu.vtu_times_s.is_empty() {
+                frames.push(particle_frame(&sim, 0.0, swelling_props));
+            }
+            (sim, st, study, snapshots, frames, 0.0, 0u64)
+        }
+        DisintegrationStart::Resume(state) => {
+            let s = *state;
+            series.rows = s.rows;
+            let st = Start {
+                base: s.base,
+                r0_tablet: s.r0_tablet,
+                h0: s.h0,
+                top0: s.top0,
+                d_main: s.d_main,
+                r_limit: s.r_limit,
+            };
+            let sim = Simulation::from_state(s.sim, setup.pairs.clone());
+            (
+                sim,
+                st,
+                s.study,
+                s.snapshots,
+                s.frames,
+                s.last_output_t,
+                s.update,
+            )
+        }
+    };
+    let Start {
+        base,
+        r0_tablet,
+        h0,
+        top0,
+        d_main,
+        r_limit,
+    } = st;
+    let skin = sim.params.skin_m;
+    let contact_point = sim.params.contact_point;
     let mut engine = Engine::new(device, sim, None, ControlState::default())?;
     engine.set_max_radius(r_limit, skin)?;
 
-    let mut series = Series::new(&SWELL_COLUMNS);
     let interval = sw.update_interval_s;
     let updates_total = (sw.end_time_s / interval).ceil() as u64;
     let progress = Progress::new(
@@ -330,7 +459,6 @@ pub fn disintegrate(
         show_progress,
     );
     let end_reason;
-    let mut update = 0u64;
     loop {
         let done = engine.advance(sw.steps_per_update)?;
         if done != sw.steps_per_update {
@@ -354,9 +482,10 @@ pub fn disintegrate(
             continue;
         }
         let sim = engine.sync()?;
-        if let Some(i) = sim.first_non_finite() {
+        if let Some(why) = sim.blow_up(die_r) {
             return Err(Error::Run(format!(
-                "particle {i} has a non-finite state at t = {t:e} s (process time)"
+                "blow-up at t = {t:e} s (process time; step {}, disintegration): {why}",
+                sim.steps
             )));
         }
         let p = &sim.particles;
@@ -488,6 +617,24 @@ pub fn disintegrate(
         if last {
             end_reason = "front crossed the tablet and every wetted particle is swollen";
             break;
+        }
+        if checkpoints.due() {
+            let state = DisintegrationState {
+                sim: engine.sync()?.state(),
+                update,
+                base,
+                r0_tablet,
+                h0,
+                top0,
+                d_main,
+                r_limit,
+                study: study.clone(),
+                snapshots: snapshots.clone(),
+                frames: frames.clone(),
+                last_output_t,
+                rows: series.rows.clone(),
+            };
+            checkpoints.save(Stage::Disintegration(Box::new(state)))?;
         }
     }
     progress.finish();

@@ -3,6 +3,7 @@
 
 pub mod analyze;
 pub mod calibrate;
+pub mod checkpoint;
 pub mod compaction;
 pub mod disintegration;
 pub mod packing;

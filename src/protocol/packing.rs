@@ -30,7 +30,7 @@ const EXPECTED_SOLID_FRACTION: f64 = 0.58;
 const CHECK_INTERVAL: u64 = 100;
 
 /// What the packing stage did.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct PackingReport {
     pub particles: usize,
     /// Mean top-surface height over the inner 80% of the die radius (m).

@@ -9,22 +9,26 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::analysis::study::PoreStudy;
-use crate::config::{Material, Setup};
+use crate::config::{Config, Material, Setup};
 use crate::engine::state::Particles;
 use crate::engine::state::{die_walls, DIE_WALL};
 use crate::engine::Simulation;
 use crate::engine::{Backend, Device};
 use crate::error::{Error, Result};
 use crate::io::packing::{read_packing, write_packing};
+use crate::io::series::Series;
 use crate::io::vtu::write_frames;
 use crate::io::{check_output_dir, prepare_output_dir, write_atomic, write_json};
 use crate::physics::geometry::equivalent_radius;
 use crate::physics::timestep::StepCheck;
 use crate::protocol::analyze::write_run_analysis;
-use crate::protocol::compaction::{
-    compact, CompactionOutcome, CompactionSummary, VOLUME_DEFINITIONS,
+use crate::protocol::checkpoint::{
+    find as find_checkpoint, Checkpointer, CheckpointingGuard, RunBase, Stage,
 };
-use crate::protocol::disintegration::{disintegrate, SwellOutcome, SwellSummary};
+use crate::protocol::compaction::{
+    compact_resumable, CompactionStart, CompactionSummary, VOLUME_DEFINITIONS,
+};
+use crate::protocol::disintegration::{disintegrate_resumable, DisintegrationStart, SwellSummary};
 use crate::protocol::packing::{
     from_packed, generate_packing, measure_packing, to_packed, PackingReport, Placement,
 };
@@ -45,7 +49,7 @@ pub struct RunOptions {
 }
 
 /// The stages a command runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub enum Stages {
     /// Packing, compaction, ejection (`tabletdem compact`).
     Compaction,
@@ -191,30 +195,130 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         &opts.output.join("packing.csv"),
         &to_packed(&packing, setup),
     )?;
-    let cfg = &setup.config;
-    let (compaction, tablet) = if opts.stages == Stages::SwellOnly {
-        (None, ejected_from_packing(setup, packing))
+    let config_toml = toml::to_string(&setup.config).map_err(|e| Error::Run(e.to_string()))?;
+    let base = RunBase {
+        config_toml,
+        stages: opts.stages,
+        packing: packing_report,
+        compaction: None,
+    };
+    let start = if opts.stages == Stages::SwellOnly {
+        Continue::Disintegration(DisintegrationStart::Tablet(Box::new(ejected_from_packing(
+            setup, packing,
+        ))))
     } else {
-        let outcome = compact(setup, packing, &device, opts.progress)?;
-        write_compaction_series(setup, &outcome, &opts.output)?;
-        write_compaction_plots(&outcome.series, &opts.output)?;
-        if cfg.output.vtu {
-            write_frames(&opts.output.join("vtu"), "compaction", &outcome.frames)?;
+        Continue::Compaction(CompactionStart::Packing(Box::new(packing)))
+    };
+    let mut checkpoints = Checkpointer::new(setup, &opts.output, base, 0);
+    continue_run(
+        setup,
+        &opts.output,
+        &device,
+        opts.progress,
+        start,
+        &mut checkpoints,
+    )
+}
+
+/// Continues the run of a checkpoint (`tabletdem resume`): `path` is a checkpoint file, a
+/// run directory or its `checkpoints/` directory (then the newest checkpoint that reads).
+/// The run goes on in the checkpoint's run directory, on `backend`, and ends with the
+/// outputs it would have had uninterrupted.
+pub fn resume_run(path: &Path, backend: Backend, progress: bool) -> Result<(RunSummary, PathBuf)> {
+    let (ck, file, run_dir) = find_checkpoint(path)?;
+    let origin = file.display().to_string();
+    if ck.tabletdem_version != env!("CARGO_PKG_VERSION") {
+        return Err(Error::Checkpoint {
+            path: origin,
+            message: format!(
+                "written by tabletdem {}, this is {}: resume with the version that wrote it",
+                ck.tabletdem_version,
+                env!("CARGO_PKG_VERSION")
+            ),
+        });
+    }
+    let config = Config::from_toml(&ck.config_toml, &format!("the config in {origin}"))?;
+    let setup = config.validate()?;
+    ck.check(&setup, &origin)?;
+    let device = Device::open(backend)?;
+    crate::io::remove_stale_temps(&run_dir)?;
+    if progress {
+        eprintln!(
+            "resuming {origin} (checkpoint {}, t = {:e} s) in {}",
+            ck.seq,
+            ck.time_s(&setup),
+            run_dir.display()
+        );
+        eprintln!("engine: {}", device.describe());
+    }
+    let base = RunBase {
+        config_toml: ck.config_toml,
+        stages: ck.stages,
+        packing: ck.packing,
+        compaction: ck.compaction,
+    };
+    let start = match ck.stage {
+        Stage::Compaction(c) => Continue::Compaction(CompactionStart::Resume(c)),
+        Stage::Disintegration(d) => Continue::Disintegration(DisintegrationStart::Resume(d)),
+    };
+    let mut checkpoints = Checkpointer::new(&setup, &run_dir, base, ck.seq);
+    let summary = continue_run(&setup, &run_dir, &device, progress, start, &mut checkpoints)?;
+    Ok((summary, run_dir))
+}
+
+/// Where a run goes on from.
+enum Continue {
+    Compaction(CompactionStart),
+    Disintegration(DisintegrationStart),
+}
+
+/// The run from `start` on, into `dir`: compaction (its outputs), disintegration (its
+/// outputs), `config.toml`, `summary.json` and `report.html`.
+fn continue_run(
+    setup: &Setup,
+    dir: &Path,
+    device: &Device,
+    progress: bool,
+    start: Continue,
+    checkpoints: &mut Checkpointer,
+) -> Result<RunSummary> {
+    let _guard = CheckpointingGuard::new();
+    let cfg = &setup.config;
+    let stages = checkpoints.base.stages;
+    let swell = match stages {
+        Stages::Compaction => false,
+        Stages::Whole => cfg.swelling.enabled,
+        Stages::SwellOnly => true,
+    };
+    let swell_start = match start {
+        Continue::Compaction(start) => {
+            let outcome = compact_resumable(setup, start, device, progress, checkpoints)?;
+            write_compaction_csv(setup, &outcome.series, dir)?;
+            write_compaction_plots(&outcome.series, dir)?;
+            if cfg.output.vtu {
+                write_frames(&dir.join("vtu"), "compaction", &outcome.frames)?;
+            }
+            // The ejected tablet, re-usable with `tabletdem swell --from` (without histories).
+            write_packing(
+                &dir.join("ejected.csv"),
+                &to_packed(&outcome.sim.particles, setup),
+            )?;
+            checkpoints.base.compaction = Some(outcome.summary);
+            DisintegrationStart::Tablet(Box::new(outcome.sim))
         }
-        // The ejected tablet, re-usable with `tabletdem swell --from` (without histories).
-        write_packing(
-            &opts.output.join("ejected.csv"),
-            &to_packed(&outcome.sim.particles, setup),
-        )?;
-        (Some(outcome.summary), outcome.sim)
+        Continue::Disintegration(start) => start,
     };
     let mut pores = None;
     let swelling = if swell {
-        let out = disintegrate(setup, tablet, &device, opts.progress)?;
-        write_swelling_series(setup, &out, &opts.output)?;
-        write_swelling_plots(&out.series, &opts.output)?;
+        let out = disintegrate_resumable(setup, swell_start, device, progress, checkpoints)?;
+        let (h0, d_main) = (
+            out.summary.initial_height_m,
+            out.summary.t_star_diffusion_m2_per_s,
+        );
+        write_swelling_csv(setup, &out.series, h0, d_main, dir)?;
+        write_swelling_plots(&out.series, dir)?;
         if cfg.output.vtu {
-            write_frames(&opts.output.join("vtu"), "disintegration", &out.frames)?;
+            write_frames(&dir.join("vtu"), "disintegration", &out.frames)?;
         }
         let names: Vec<String> = setup.materials.iter().map(|m| m.name.clone()).collect();
         let notes = vec![format!(
@@ -222,14 +326,14 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
             env!("CARGO_PKG_VERSION"),
             cfg.name
         )];
-        write_run_analysis(&out, &names, &opts.output, &notes)?;
+        write_run_analysis(&out, &names, dir, &notes)?;
         pores = out.pores.as_ref().map(PoreSummary::of);
         Some(out.summary)
     } else {
         None
     };
-    let toml = toml::to_string(cfg).map_err(|e| Error::Run(e.to_string()))?;
-    write_atomic(&opts.output.join("config.toml"), toml.as_bytes())?;
+    let toml = &checkpoints.base.config_toml;
+    write_atomic(&dir.join("config.toml"), toml.as_bytes())?;
     let summary = RunSummary {
         name: cfg.name.clone(),
         tabletdem_version: env!("CARGO_PKG_VERSION"),
@@ -238,13 +342,18 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         counts: setup.counts.clone(),
         critical_time_step_s: setup.tc_s,
         dt_over_tc: cfg.numerics.dt_s / setup.tc_s,
-        packing: packing_report,
-        compaction,
+        packing: checkpoints.base.packing.clone(),
+        compaction: checkpoints.base.compaction.clone(),
         swelling,
         pores,
     };
-    write_json(&opts.output.join("summary.json"), &summary)?;
-    write_report(&opts.output, &summary, &toml)?;
+    write_json(&dir.join("summary.json"), &summary)?;
+    write_report(dir, &summary, toml)?;
+    // The run is complete: its checkpoints have nothing left to resume.
+    let ck_dir = dir.join(crate::protocol::checkpoint::DIR);
+    if ck_dir.exists() {
+        std::fs::remove_dir_all(&ck_dir).map_err(|e| Error::io("remove", &ck_dir, e))?;
+    }
     Ok(summary)
 }
 
@@ -280,7 +389,8 @@ fn ejected_from_packing(setup: &Setup, particles: Particles) -> Simulation {
     sim
 }
 
-fn write_compaction_series(setup: &Setup, outcome: &CompactionOutcome, dir: &Path) -> Result<()> {
+/// Writes `compaction.csv` of `series` into `dir`.
+pub(crate) fn write_compaction_csv(setup: &Setup, series: &Series, dir: &Path) -> Result<()> {
     let cfg = &setup.config;
     let mut header = vec![
         format!(
@@ -303,11 +413,18 @@ fn write_compaction_series(setup: &Setup, outcome: &CompactionOutcome, dir: &Pat
             .iter()
             .map(|d| format!("volume_definition {d}")),
     );
-    outcome.series.write(&dir.join("compaction.csv"), &header)
+    series.write(&dir.join("compaction.csv"), &header)
 }
 
-fn write_swelling_series(setup: &Setup, out: &SwellOutcome, dir: &Path) -> Result<()> {
-    let s = &out.summary;
+/// Writes `swelling.csv` of `series` into `dir`; `h0` and `d_main` define T*.
+pub(crate) fn write_swelling_csv(
+    setup: &Setup,
+    series: &Series,
+    h0: f64,
+    d_main: f64,
+    dir: &Path,
+) -> Result<()> {
+    let s = setup.swelling()?;
     let header = vec![
         format!(
             "tabletdem {} disintegration of {:?}",
@@ -317,13 +434,12 @@ fn write_swelling_series(setup: &Setup, out: &SwellOutcome, dir: &Path) -> Resul
         format!(
             "dt_s = {:e}, mass_scaling = {}, time_scaling = {} (t_s is process time = \
              time_scaling × t_sim_s), update interval {} s, front y = {}·t^{} mm",
-            s.dt_s, s.mass_scaling, s.time_scaling, s.update_interval_s, s.front_a_mm, s.front_b
+            s.dt_s, s.mass_scaling, s.time_scaling, s.update_interval_s, s.front.a_mm, s.front.b
         ),
         format!(
-            "H0 = {:e} m, T* = t·D/H0² with D = {:e} m²/s; wetted_porosity is NaN while the \
-             wetted slab is thinner than one voxel",
-            s.initial_height_m, s.t_star_diffusion_m2_per_s
+            "H0 = {h0:e} m, T* = t·D/H0² with D = {d_main:e} m²/s; wetted_porosity is NaN while \
+             the wetted slab is thinner than one voxel"
         ),
     ];
-    out.series.write(&dir.join("swelling.csv"), &header)
+    series.write(&dir.join("swelling.csv"), &header)
 }

@@ -9,7 +9,7 @@ use crate::engine::state::{NeighbourList, Particles, StepForces, DIE_WALL, NUM_W
 use crate::physics::geometry::equivalent_radius;
 
 /// Summed forces on the walls.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct WallTotals {
     /// Total force exerted by the particles on each wall (N).
     pub force: [DVec3; NUM_WALLS],
