@@ -507,3 +507,45 @@ fn a_blow_up_is_caught_at_the_first_output_with_the_offending_particle() {
         "caught by the first output (step {every}): {text}"
     );
 }
+
+#[test]
+fn a_gpu_compaction_killed_and_resumed_on_the_gpu_writes_the_uninterrupted_outputs() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let compact = |dir: &Path| {
+        Command::new(BIN)
+            .arg("compact")
+            .arg(dir.join("survivor.toml"))
+            .args(["--quiet", "--backend", "gpu", "--output"])
+            .arg(dir.join("run"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let reference = scratch("gpu-reference");
+    finish(compact(&reference));
+    let dir = scratch("gpu-killed");
+    let run = dir.join("run");
+    let mut child = compact(&dir);
+    wait_until(&mut child, "checkpoint 8", || {
+        checkpoints(&run).first().is_some_and(|&s| s >= 8)
+    });
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let out = Command::new(BIN)
+        .arg("resume")
+        .arg(&run)
+        .args(["--quiet", "--backend", "gpu"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The GPU engine is deterministic and a resumed state is uploaded exactly as it was
+    // downloaded: bit for bit here too.
+    assert_same_outputs(&reference.join("run"), &run);
+}

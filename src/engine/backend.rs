@@ -90,18 +90,17 @@ pub struct Engine<'d> {
 
 impl<'d> Engine<'d> {
     /// Starts `sim` on `device`; `punch` puts the upper punch under the control stage,
-    /// starting in `control`'s phase.
+    /// starting in `control`'s phase. The walls move as `sim` says: the upper punch's
+    /// speed for the first step is the caller's (the protocol sets it from the phase; a
+    /// resumed state carries the speed the control stage set — on a GPU its f32 value,
+    /// which recomputing it in f64 here would change).
     pub fn new(
         device: &'d Device,
-        mut sim: Simulation,
+        sim: Simulation,
         punch: Option<PunchControl>,
         mut control: ControlState,
     ) -> Result<Engine<'d>> {
         control.step = sim.steps;
-        if let Some(p) = &punch {
-            sim.walls[crate::engine::state::UPPER_PUNCH].velocity_m_per_s =
-                control.punch_velocity(p, sim.params.dt_s);
-        }
         let gpu = match device {
             Device::Cpu => None,
             Device::Gpu(g) => Some((
