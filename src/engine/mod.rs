@@ -8,6 +8,7 @@ pub mod backend;
 pub mod control;
 pub mod cpu;
 pub mod gpu;
+pub mod memory;
 pub mod pipeline;
 pub mod state;
 
