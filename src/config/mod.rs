@@ -578,7 +578,7 @@ impl Config {
             if !f.is_file() {
                 return Err(Error::invalid(
                     "packing.file",
-                    f.display(),
+                    format!("{:?}", f.display().to_string()),
                     "must name a readable packing CSV (id,x,y,z,r,material)",
                 ));
             }
@@ -613,6 +613,19 @@ impl Config {
         }
         in_range_open("numerics.skin_over_dmin", n.skin_over_dmin, 0.0, 2.0)?;
         positive("numerics.porosity_voxel_m", n.porosity_voxel_m)?;
+        let voxels_across = 2.0 * d.radius_m / n.porosity_voxel_m;
+        if voxels_across > MAX_POROSITY_VOXELS_PER_AXIS {
+            return Err(Error::invalid(
+                "numerics.porosity_voxel_m",
+                n.porosity_voxel_m,
+                format!(
+                    "gives {voxels_across:.3e} voxels across the die (die.radius_m = {}): at most \
+                     {MAX_POROSITY_VOXELS_PER_AXIS}, so use a voxel of at least {:e} m",
+                    d.radius_m,
+                    2.0 * d.radius_m / MAX_POROSITY_VOXELS_PER_AXIS
+                ),
+            ));
+        }
         non_negative("numerics.gravity_m_per_s2", n.gravity_m_per_s2)?;
         self.analysis.check()?;
         if let Some(t) = self
@@ -629,6 +642,38 @@ impl Config {
         }
 
         let (materials, counts) = self.resolve_formulation()?;
+        let d_min = materials
+            .iter()
+            .map(|m| m.size.d_min_m())
+            .fold(f64::INFINITY, f64::min);
+        let d_max = materials
+            .iter()
+            .map(|m| m.size.d_max_m())
+            .fold(0.0, f64::max);
+        if !(d_min > 0.0 && d_max / d_min <= MAX_SIZE_RATIO) {
+            return Err(Error::invalid(
+                "materials (sizes)",
+                format!("{d_min:e} to {d_max:e} m"),
+                format!(
+                    "the largest sphere that can be drawn may be at most {MAX_SIZE_RATIO} times \
+                     the smallest (D10·sizes.tail_min_over_d10 to D90·sizes.tail_max_over_d90 \
+                     over all materials)"
+                ),
+            ));
+        }
+        for m in &materials {
+            let r_max = 0.5 * m.size.d_max_m();
+            if r_max > d.radius_m {
+                return Err(Error::invalid(
+                    "die.radius_m",
+                    d.radius_m,
+                    format!(
+                        "must be at least the largest sphere's radius, {r_max:e} m (material {:?})",
+                        m.name
+                    ),
+                ));
+            }
+        }
         let contacts: Vec<MaterialContact> = materials.iter().map(|m| m.contact).collect();
         let pairs = PairTable::new(&contacts, c.wall_friction_angle_rad);
         let m_min = materials
@@ -637,6 +682,14 @@ impl Config {
             .fold(f64::INFINITY, f64::min)
             * n.mass_scaling;
         let tc = critical_time_step(m_min, pairs.max_stiffness());
+        if !(tc.is_finite() && tc > 0.0) {
+            return Err(Error::invalid(
+                "materials",
+                format!("tc = {tc:e} s"),
+                "the smallest sphere's mass and the stiffest contact must give a finite critical \
+                 time step greater than 0",
+            ));
+        }
         let dt_check = check_time_step(n.dt_s, tc);
         if let StepCheck::Refuse { fraction } = dt_check {
             return Err(Error::invalid(
@@ -713,6 +766,7 @@ impl Config {
         positive("swelling.dt_s", dt)?;
         positive("swelling.mass_scaling", mass_scaling)?;
         positive("swelling.update_interval_s", sw.update_interval_s)?;
+        positive("swelling.output_interval_s", sw.output_interval_s)?;
         positive("swelling.end_time_s", sw.end_time_s)?;
         positive(
             "swelling.water_density_kg_per_m3",
@@ -749,6 +803,19 @@ impl Config {
                 format!(
                     "is shorter than one step: at least swelling dt × numerics.time_scaling = {:e} s",
                     dt * n.time_scaling
+                ),
+            ));
+        }
+        let updates = (sw.end_time_s / sw.update_interval_s).ceil();
+        let planned = updates * steps_per_update as f64;
+        if !(planned.is_finite() && planned <= MAX_STAGE_STEPS as f64) {
+            return Err(Error::invalid(
+                "swelling.end_time_s",
+                sw.end_time_s,
+                format!(
+                    "plans {planned:.3e} steps ({updates:.3e} updates of {steps_per_update} steps of \
+                     dt = {dt:e} s at numerics.time_scaling = {}): at most {MAX_STAGE_STEPS}",
+                    n.time_scaling
                 ),
             ));
         }
@@ -852,6 +919,8 @@ impl Config {
         let d50 = need("d50_um", spec.d50_um)?;
         let d90 = need("d90_um", spec.d90_um)?;
         positive(&f("d10_um"), d10)?;
+        positive(&f("d50_um"), d50)?;
+        positive(&f("d90_um"), d90)?;
         if d10 >= d50 {
             return Err(Error::invalid(
                 f("d10_um"),
@@ -886,6 +955,7 @@ impl Config {
         let k1 = o.k1_n_per_m.unwrap_or(c.k1_n_per_m);
         let kp = o.kp_n_per_m.unwrap_or(c.kp_n_per_m);
         positive(&f("contact.k1_n_per_m"), k1)?;
+        positive(&f("contact.kp_n_per_m"), kp)?;
         if kp <= k1 {
             return Err(Error::invalid(
                 f("contact.kp_n_per_m"),
@@ -970,12 +1040,23 @@ impl Config {
             .iter()
             .all(|c| c.mass_fraction.is_some() && c.count.is_none());
         let counts = if by_count {
+            let mut total = 0u64;
             for (i, c) in comps.iter().enumerate() {
-                if c.count == Some(0) {
+                let field = format!("formulation.components[{i}].count");
+                let count = c.count.unwrap_or(0);
+                if count == 0 {
+                    return Err(Error::invalid(field, 0, "must be at least 1"));
+                }
+                // Checked one at a time, so that the sum cannot overflow.
+                total += count;
+                if total > MAX_PARTICLES {
                     return Err(Error::invalid(
-                        format!("formulation.components[{i}].count"),
-                        0,
-                        "must be at least 1",
+                        field,
+                        count,
+                        format!(
+                            "the counts must total at most {MAX_PARTICLES} particles (the largest \
+                             run; the components so far total {total})"
+                        ),
                     ));
                 }
             }
@@ -995,6 +1076,13 @@ impl Config {
                     "required when components give mass_fraction",
                 )
             })?;
+            if !(1..=MAX_PARTICLES).contains(&total) {
+                return Err(Error::invalid(
+                    "formulation.total_particles",
+                    total,
+                    format!("must be 1..={MAX_PARTICLES} (the largest run)"),
+                ));
+            }
             mass_fraction_counts(comps, &materials, total)?
         } else {
             return Err(Error::invalid(
@@ -1043,6 +1131,20 @@ fn key_context(before: &str) -> String {
 
 /// Largest particle count a configuration may ask for (u32 ids, headroom for the GPU).
 pub const MAX_PARTICLES: u64 = 100_000_000;
+
+/// Most porosity voxels across the die (`numerics.porosity_voxel_m`): a voxel layer is then
+/// at most 2³⁰ bits (128 MiB), as for the porosity maps
+/// ([`crate::analysis::maps::MAX_VOXELS_PER_AXIS`]).
+pub const MAX_POROSITY_VOXELS_PER_AXIS: f64 = crate::analysis::maps::MAX_VOXELS_PER_AXIS as f64;
+
+/// Largest ratio of the largest to the smallest sphere that can be drawn: the cell grid is
+/// sized by the largest, so a cell would otherwise hold ~ratio³ of the smallest (powders:
+/// D90/D10 of 2–10).
+pub const MAX_SIZE_RATIO: f64 = 1000.0;
+
+/// Most simulated steps the swelling stage may plan: far inside u64 products of step counts
+/// and exact in f64 (2⁴⁸ ≈ 2.8·10¹⁴ steps, centuries at any speed this code reaches).
+pub const MAX_STAGE_STEPS: u64 = 1 << 48;
 
 /// Number counts from mass fractions: N_i ∝ w_i/(ρ_i·E[V_i]), rounded so they sum to
 /// `total`.

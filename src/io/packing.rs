@@ -5,6 +5,7 @@ use std::path::Path;
 
 use glam::DVec3;
 
+use crate::config::MAX_PARTICLES;
 use crate::error::{Error, Result};
 
 /// The required header line.
@@ -40,23 +41,42 @@ pub fn write_packing(path: &Path, spheres: &[PackedSphere]) -> Result<()> {
     super::write_atomic(path, to_csv(spheres).as_bytes())
 }
 
+/// Longest line a packing may have (bytes): a written line is about 110 bytes plus the
+/// material name; anything longer is not a packing row.
+pub const MAX_LINE_BYTES: usize = 1024;
+
+/// Largest packing file (bytes): [`MAX_PARTICLES`] lines of [`MAX_LINE_BYTES`], refused
+/// before it is read.
+pub const MAX_FILE_BYTES: u64 = MAX_PARTICLES * MAX_LINE_BYTES as u64;
+
 /// Parses packing CSV text; `origin` names it in errors. Ids must be unique; the spheres
-/// come back sorted by id.
+/// come back sorted by id. At most [`MAX_PARTICLES`] spheres.
 pub fn parse_packing(text: &str, origin: &str) -> Result<Vec<PackedSphere>> {
+    parse_lines(text.lines().map(Ok), origin, MAX_PARTICLES)
+}
+
+/// Parses packing rows from `lines` (an `Err` is a line that could not be read, already
+/// naming its line), refusing more than `max_spheres` spheres as soon as the count passes it.
+fn parse_lines<S: AsRef<str>>(
+    lines: impl Iterator<Item = std::result::Result<S, String>>,
+    origin: &str,
+    max_spheres: u64,
+) -> Result<Vec<PackedSphere>> {
     let err = |message: String| Error::Packing {
         path: origin.to_string(),
         message,
     };
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
+    let mut lines = lines.enumerate().filter(|(_, l)| match l {
+        Ok(l) => !l.as_ref().trim().is_empty(),
+        Err(_) => true,
+    });
     match lines.next() {
-        Some((_, h)) if h.trim() == HEADER => {}
-        Some((_, h)) => {
+        Some((_, Err(e))) => return Err(err(e)),
+        Some((_, Ok(h))) if h.as_ref().trim() == HEADER => {}
+        Some((_, Ok(h))) => {
             return Err(err(format!(
                 "line 1: header {:?} must be {HEADER:?}",
-                h.chars().take(80).collect::<String>()
+                short(h.as_ref())
             )))
         }
         None => return Err(err(format!("empty file: expected the header {HEADER:?}"))),
@@ -64,7 +84,14 @@ pub fn parse_packing(text: &str, origin: &str) -> Result<Vec<PackedSphere>> {
     let mut out = Vec::new();
     for (k, line) in lines {
         let n = k + 1;
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let line = line.map_err(err)?;
+        if out.len() as u64 >= max_spheres {
+            return Err(err(format!(
+                "line {n}: more than {max_spheres} spheres: a packing may hold at most \
+                 {max_spheres} (the largest particle count of a run)"
+            )));
+        }
+        let fields: Vec<&str> = line.as_ref().split(',').map(str::trim).collect();
         if fields.len() != 6 {
             return Err(err(format!(
                 "line {n}: {} fields, expected 6 ({HEADER})",
@@ -74,14 +101,14 @@ pub fn parse_packing(text: &str, origin: &str) -> Result<Vec<PackedSphere>> {
         let id: u32 = fields[0].parse().map_err(|_| {
             err(format!(
                 "line {n}: id = {:?}: must be an integer 0..2³²",
-                fields[0]
+                short(fields[0])
             ))
         })?;
         let num = |i: usize, name: &str| -> Result<f64> {
             let v: f64 = fields[i].parse().map_err(|_| {
                 err(format!(
                     "line {n}: {name} = {:?}: must be a number (m)",
-                    fields[i]
+                    short(fields[i])
                 ))
             })?;
             if v.is_finite() {
@@ -120,12 +147,65 @@ pub fn parse_packing(text: &str, origin: &str) -> Result<Vec<PackedSphere>> {
     Ok(out)
 }
 
-/// Reads a packing CSV file.
-pub fn read_packing(path: &Path) -> Result<Vec<PackedSphere>> {
-    let text = super::read_text(path, "read packing")?;
-    parse_packing(&text, &path.display().to_string())
+/// At most 80 characters of a field, for an error message.
+fn short(field: &str) -> String {
+    field.chars().take(80).collect()
 }
 
+/// Reads a packing CSV file line by line: a file larger than [`MAX_FILE_BYTES`] is refused
+/// before it is read, a line longer than [`MAX_LINE_BYTES`] or not UTF-8 when it is met,
+/// and more than [`MAX_PARTICLES`] spheres at the first one too many.
+pub fn read_packing(path: &Path) -> Result<Vec<PackedSphere>> {
+    use std::io::{BufRead, Read};
+    let origin = path.display().to_string();
+    let file = std::fs::File::open(path).map_err(|e| Error::io("read packing", path, e))?;
+    let size = file
+        .metadata()
+        .map_err(|e| Error::io("read packing", path, e))?
+        .len();
+    if size > MAX_FILE_BYTES {
+        return Err(Error::Packing {
+            path: origin,
+            message: format!(
+                "{:.1} GiB: a packing may be at most {:.1} GiB ({MAX_PARTICLES} spheres of at \
+                 most {MAX_LINE_BYTES} bytes a line)",
+                size as f64 / GIB,
+                MAX_FILE_BYTES as f64 / GIB
+            ),
+        });
+    }
+    let mut reader = std::io::BufReader::new(file);
+    let mut line_no = 0usize;
+    // One line at a time, at most MAX_LINE_BYTES + 1 bytes of it.
+    let lines = std::iter::from_fn(move || {
+        line_no += 1;
+        let mut buf = Vec::new();
+        let limit = MAX_LINE_BYTES as u64 + 1;
+        match (&mut reader).take(limit).read_until(b'\n', &mut buf) {
+            Ok(0) => None,
+            Ok(read) if read as u64 == limit && buf.last() != Some(&b'\n') => Some(Err(format!(
+                "line {line_no}: longer than {MAX_LINE_BYTES} bytes: not a packing row"
+            ))),
+            Ok(_) => Some(
+                String::from_utf8(buf)
+                    .map(|mut s| {
+                        if s.ends_with('\n') {
+                            s.pop();
+                        }
+                        if s.ends_with('\r') {
+                            s.pop();
+                        }
+                        s
+                    })
+                    .map_err(|_| format!("line {line_no}: not UTF-8 text")),
+            ),
+            Err(e) => Some(Err(format!("line {line_no}: cannot read: {e}"))),
+        }
+    });
+    parse_lines(lines, &origin, MAX_PARTICLES)
+}
+
+const GIB: f64 = (1u64 << 30) as f64;
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -170,5 +250,17 @@ mod tests {
             let e = parse_packing(text, "p.csv").unwrap_err().to_string();
             assert!(e.contains(want), "{text:?}: {e}");
         }
+    }
+
+    #[test]
+    fn one_sphere_too_many_is_refused_at_its_line() {
+        let text = "id,x,y,z,r,material\n0,1,2,3,1,A\n\n1,1,2,5,1,A\n2,1,2,7,1,A\n";
+        let lines = || text.lines().map(Ok::<_, String>);
+        assert_eq!(parse_lines(lines(), "p.csv", 3).unwrap().len(), 3);
+        let e = parse_lines(lines(), "p.csv", 2).unwrap_err().to_string();
+        assert!(
+            e.contains("p.csv") && e.contains("line 5: more than 2 spheres"),
+            "{e}"
+        );
     }
 }

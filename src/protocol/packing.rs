@@ -313,6 +313,19 @@ pub fn from_packed(
     };
     let mut particles = Particles::default();
     for s in spheres {
+        if !(s.pos.is_finite() && s.radius_m.is_finite() && s.radius_m > 0.0) {
+            return Err(err(format!(
+                "sphere id {} at ({:e}, {:e}, {:e}) m, r = {:e} m: the position must be finite \
+                 and the radius finite and greater than 0",
+                s.id, s.pos.x, s.pos.y, s.pos.z, s.radius_m
+            )));
+        }
+        if s.radius_m > die_r {
+            return Err(err(format!(
+                "sphere id {}: r = {:e} m is larger than the die (radius {die_r:e} m)",
+                s.id, s.radius_m
+            )));
+        }
         let m = setup
             .materials
             .iter()
@@ -352,7 +365,19 @@ pub fn from_packed(
             m as u32,
             setup.materials[m].density_kg_per_m3,
         );
+        let (mass, inertia) = (
+            particles.mass[particles.len() - 1],
+            particles.inertia[particles.len() - 1],
+        );
+        if !(mass.is_finite() && mass > 0.0 && inertia.is_finite() && inertia > 0.0) {
+            return Err(err(format!(
+                "sphere id {}: r = {:e} m gives mass {mass:e} kg and moment of inertia \
+                 {inertia:e} kg·m²: both must be finite and greater than 0",
+                s.id, s.radius_m
+            )));
+        }
     }
+    check_span(spheres, &particles, origin)?;
     // Overlaps beyond 20% of the smaller radius mean a broken loose packing; in a compacted
     // tablet (plastic overlaps may approach R*), only a sphere wholly inside another.
     let (limit, what) = match placement {
@@ -389,4 +414,49 @@ pub fn from_packed(
         }
     }
     Ok(particles)
+}
+
+/// Most largest-sphere diameters that a packing may span along an axis: a cell grid of the
+/// interaction range then has at most 10⁵ cells an axis, far inside the u64 cell count of
+/// the engine's bin stage (a flat single layer of `MAX_PARTICLES` spheres spans ~10⁴).
+pub const MAX_SPAN_DIAMETERS: f64 = 1e5;
+
+/// Refuses spheres so far from the others that the packing spans more than
+/// [`MAX_SPAN_DIAMETERS`] largest diameters along an axis, naming the sphere farthest from
+/// the median along that axis.
+fn check_span(spheres: &[PackedSphere], particles: &Particles, origin: &str) -> Result<()> {
+    let d_max = 2.0 * particles.radius.iter().copied().fold(0.0, f64::max);
+    for axis in 0..3 {
+        let coord = |i: usize| particles.pos[i][axis];
+        let (lo, hi) = (0..particles.len())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
+                (lo.min(coord(i)), hi.max(coord(i)))
+            });
+        let span = hi - lo;
+        if span <= MAX_SPAN_DIAMETERS * d_max {
+            continue;
+        }
+        let mut sorted: Vec<f64> = (0..particles.len()).map(coord).collect();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        let far = (0..particles.len())
+            .max_by(|&a, &b| {
+                (coord(a) - median)
+                    .abs()
+                    .total_cmp(&(coord(b) - median).abs())
+            })
+            .unwrap_or(0);
+        let name = ["x", "y", "z"][axis];
+        return Err(Error::Packing {
+            path: origin.to_string(),
+            message: format!(
+                "sphere id {} at {name} = {:e} m lies far from the others (median {name} = \
+                 {median:e} m): the packing spans {span:e} m along {name}, more than \
+                 {MAX_SPAN_DIAMETERS:e} diameters of its largest sphere ({d_max:e} m)",
+                spheres[far].id,
+                coord(far)
+            ),
+        });
+    }
+    Ok(())
 }

@@ -157,6 +157,17 @@ fn erfc(x: f64) -> f64 {
 /// Inverse of the standard normal CDF (P. J. Acklam's rational approximation, relative error
 /// < 1.2e-9, refined by one Halley step on [`normal_cdf`]).
 pub fn normal_quantile(p: f64) -> f64 {
+    // Outside (0, 1) (NaN included) there is no quantile; without this the upper-tail
+    // branch would recurse forever on NaN.
+    if !(p > 0.0 && p < 1.0) {
+        return if p == 0.0 {
+            f64::NEG_INFINITY
+        } else if p == 1.0 {
+            f64::INFINITY
+        } else {
+            f64::NAN
+        };
+    }
     const A: [f64; 6] = [
         -3.969_683_028_665_376e1,
         2.209_460_984_245_205e2,
@@ -239,6 +250,29 @@ mod tests {
         assert!((ratio - (135.0f64 / 45.0).ln()).abs() < 1e-5);
         assert!((normal_quantile(0.975) - 1.959_963_985).abs() < 1e-8);
         assert!((normal_cdf(1.0) - 0.841_344_746).abs() < 1e-7);
+    }
+
+    #[test]
+    fn normal_quantile_outside_the_unit_interval_returns_instead_of_recursing() {
+        assert!(normal_quantile(f64::NAN).is_nan());
+        assert!(normal_quantile(1.5).is_nan());
+        assert!(normal_quantile(-0.5).is_nan());
+        assert_eq!(normal_quantile(0.0), f64::NEG_INFINITY);
+        assert_eq!(normal_quantile(1.0), f64::INFINITY);
+        // An overflowing spread (σ = ∞) gives a bounded diameter, not a hang.
+        let m = SizeModel::new(
+            SizeDistributionKind::LognormalVolume,
+            1e-306,
+            1.0,
+            1e300,
+            1e-307,
+            1e301,
+        );
+        let d = m.quantile(0.5);
+        assert!(
+            d.is_nan() || (m.d_min_m()..=m.d_max_m()).contains(&d),
+            "{d}"
+        );
     }
 
     #[test]
