@@ -116,6 +116,9 @@ enum Command {
         /// K1:KP (N/m) from an earlier calibration, used instead of calibrating.
         #[arg(long, value_parser = parse_stiffnesses)]
         calibrated: Option<(f64, f64)>,
+        /// Run the published set only (no calibration, no calibrated runs).
+        #[arg(long, conflicts_with = "calibrated")]
+        published_only: bool,
         /// Output directory (default: runs/reproduce-SCALE).
         #[arg(long)]
         output: Option<PathBuf>,
@@ -413,6 +416,7 @@ fn execute(cli: Cli) -> Result<()> {
             scale,
             formulations,
             calibrated,
+            published_only,
             output,
             force,
             common,
@@ -427,6 +431,7 @@ fn execute(cli: Cli) -> Result<()> {
                 scale,
                 formulations,
                 calibrated,
+                published_only,
             })?;
             let calibrated = match &r.calibrated {
                 Ok(c) => format!(

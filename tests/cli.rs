@@ -51,6 +51,14 @@ fn malformed_configs_and_inputs_are_refused_with_one_line_naming_the_field() {
     let bad_packing = bad_packing.display().to_string();
     let cases: Vec<(String, Vec<&str>, &str)> = vec![
         (
+            // More spheres than this machine's memory holds (the estimate is ~3.6 kB a
+            // sphere; 10⁸ would need ~340 GiB): refused before anything is allocated.
+            GOOD.replace("count = 50", "count = 100000000")
+                .replace("radius_m = 0.3e-3", "radius_m = 0.02"),
+            vec![],
+            "particles, the CPU has",
+        ),
+        (
             GOOD.replace("radius_m = 0.3e-3", "radius_m = 0.3e-3\nbogus = 1"),
             vec![],
             "unknown field `bogus`",

@@ -236,6 +236,9 @@ pub struct Row {
     pub article: Article,
     pub published: Option<TabletResult>,
     pub calibrated: Option<TabletResult>,
+    /// Runs of this formulation that failed ("published: why"): a result to report (e.g.
+    /// a target pressure the small tablet cannot reach), not a failed study.
+    pub failed: Vec<String>,
 }
 
 /// The calibrated parameter set.
@@ -278,7 +281,12 @@ pub struct ReproduceOptions {
     pub formulations: Vec<String>,
     /// A calibrated (k1, kp) from an earlier calibration: used instead of calibrating.
     pub calibrated: Option<(f64, f64)>,
+    /// Run the published set only: no calibration, no calibrated runs.
+    pub published_only: bool,
 }
+
+/// The calibration's "why not" of `--published-only`.
+const NOT_RUN: &str = "not run (--published-only)";
 
 /// Runs the study and writes `reproduction.md` and `reproduction.json` (and every run's
 /// own directory under `published/` and `calibrated/`, the calibration under
@@ -316,6 +324,7 @@ pub fn reproduce(opts: &ReproduceOptions) -> Result<Reproduction> {
         }
     };
     let calibrated = match opts.calibrated {
+        _ if opts.published_only => Err(NOT_RUN.to_string()),
         Some((k1, kp)) => Ok(CalibratedSet {
             k1_n_per_m: k1,
             kp_n_per_m: kp,
@@ -359,8 +368,10 @@ pub fn reproduce(opts: &ReproduceOptions) -> Result<Reproduction> {
             }
         }
     };
-    if let Err(why) = &calibrated {
-        say(format!("calibration failed: {why}"));
+    match &calibrated {
+        Err(why) if why == NOT_RUN => {}
+        Err(why) => say(format!("calibration failed: {why}")),
+        Ok(_) => {}
     }
     let run = |config: &Config, set: &str| -> Result<TabletResult> {
         let dir = opts.output.join(set).join(&config.name);
@@ -385,19 +396,30 @@ pub fn reproduce(opts: &ReproduceOptions) -> Result<Reproduction> {
             article,
             published: None,
             calibrated: None,
+            failed: Vec::new(),
         })
         .collect();
+    // A run that fails physically is recorded and the study goes on.
+    let attempt = |set: &str, result: Result<TabletResult>, failed: &mut Vec<String>| match result {
+        Ok(t) => Ok(Some(t)),
+        Err(Error::Run(why)) => {
+            say(format!("{set} run failed: {why}"));
+            failed.push(format!("{set}: {why}"));
+            Ok(None)
+        }
+        Err(e) => Err(e),
+    };
     for config in &configs {
         let row = rows
             .iter_mut()
             .find(|r| r.article.name == config.name)
             .expect("a checked formulation");
-        row.published = Some(run(config, "published")?);
+        row.published = attempt("published", run(config, "published"), &mut row.failed)?;
         if let Ok(fit) = &calibrated {
             let mut c = config.clone();
             c.contact.k1_n_per_m = fit.k1_n_per_m;
             c.contact.kp_n_per_m = fit.kp_n_per_m;
-            row.calibrated = Some(run(&c, "calibrated")?);
+            row.calibrated = attempt("calibrated", run(&c, "calibrated"), &mut row.failed)?;
         }
     }
     let reproduction = Reproduction {
@@ -500,6 +522,13 @@ pub fn markdown(r: &Reproduction) -> String {
                 100.0 * c.final_porosity,
                 c.target_pressure_mpa,
                 100.0 * c.target_porosity
+            );
+        }
+        Err(why) if why == NOT_RUN => {
+            let _ = writeln!(
+                md,
+                "## Calibration\n\nNot run (`--published-only`): the calibrated columns are \
+                 empty.\n"
             );
         }
         Err(why) => {
@@ -668,6 +697,15 @@ pub fn markdown(r: &Reproduction) -> String {
     for v in verdicts {
         let _ = writeln!(md, "- {v}.");
     }
+    for row in &r.rows {
+        for why in &row.failed {
+            let _ = writeln!(
+                md,
+                "- {}, {why} (no numbers for this run).",
+                row.article.label
+            );
+        }
+    }
     md.push_str(
         "\nEach tablet's own run directory (with its `report.html`) is under `published/` \
          and `calibrated/`.\n",
@@ -720,5 +758,43 @@ mod tests {
         for a in ARTICLE {
             assert!(article_config(a.name).is_some(), "{}", a.name);
         }
+    }
+
+    #[test]
+    fn failed_runs_and_a_skipped_calibration_are_reported_not_hidden() {
+        let rows = ARTICLE
+            .iter()
+            .map(|&article| Row {
+                article,
+                published: None,
+                calibrated: None,
+                failed: if article.name == "ph101_eps10" {
+                    vec!["published: target pressure 387 MPa not reached".into()]
+                } else {
+                    Vec::new()
+                },
+            })
+            .collect();
+        let r = Reproduction {
+            tabletdem_version: "test",
+            scale: Scale::Reduced,
+            published_k1_n_per_m: 1e4,
+            published_kp_n_per_m: 1.4e5,
+            calibrated: Err(NOT_RUN.to_string()),
+            rows,
+        };
+        let md = markdown(&r);
+        assert!(md.contains("Not run (`--published-only`)"), "{md}");
+        let label = ARTICLE
+            .iter()
+            .find(|a| a.name == "ph101_eps10")
+            .unwrap()
+            .label;
+        assert!(
+            md.contains(&format!(
+                "- {label}, published: target pressure 387 MPa not reached (no numbers for this run)."
+            )),
+            "{md}"
+        );
     }
 }

@@ -162,6 +162,13 @@ pub fn dt_warning(setup: &Setup) -> Option<String> {
 pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     // Read every input (and make the packing) before creating the output directory.
     check_output_dir(&opts.output, opts.force)?;
+    // Refuse a tablet the host cannot hold before allocating it (both engines keep the
+    // whole state on the host; the GPU's own buffers are checked against its limits when
+    // they are created).
+    let n: u64 = setup.counts.iter().sum();
+    if let Some(available) = crate::engine::memory::available_system_memory() {
+        crate::engine::memory::check_fits(n as usize, available, "CPU")?;
+    }
     let swell = match opts.stages {
         Stages::Compaction => false,
         Stages::Whole => setup.config.swelling.enabled,
