@@ -42,6 +42,12 @@ pub enum Error {
     /// A run that failed physically (blow-up, particle escape, …).
     #[error("run failed: {0}")]
     Run(String),
+    /// The GPU reported an error or was lost (driver reset, device removed, out of memory).
+    #[error(
+        "GPU device failed: {0}; the run stopped, its checkpoints are kept \
+         (`tabletdem resume RUN --backend cpu` goes on on the CPU)"
+    )]
+    Device(String),
     /// A checkpoint file that is truncated, corrupted, of another format version or of
     /// another run.
     #[error("checkpoint error in {path}: {message}")]

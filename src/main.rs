@@ -192,8 +192,37 @@ struct RunArgs {
     /// Import this packing CSV instead of generating one.
     #[arg(long)]
     packing: Option<PathBuf>,
+    /// What a lost GPU does: `stop` (the run stops, its checkpoints kept) or `cpu` (the
+    /// run goes on from its last checkpoint on the CPU engine).
+    #[arg(long, value_enum, default_value_t = GpuLoss::Stop)]
+    gpu_loss: GpuLoss,
     #[command(flatten)]
     common: CommonArgs,
+}
+
+/// `--gpu-loss`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum GpuLoss {
+    Stop,
+    Cpu,
+}
+
+/// Goes on from the last checkpoint of `dir` on the CPU after `e`, a lost GPU, when
+/// `gpu_loss` says so; otherwise returns `e`.
+fn after_gpu_loss(e: Error, dir: &Path, gpu_loss: GpuLoss, progress: bool) -> Result<RunSummary> {
+    match e {
+        Error::Device(why) if gpu_loss == GpuLoss::Cpu => {
+            eprintln!("GPU device failed ({why}): going on from the last checkpoint on the CPU");
+            resume_run(dir, Backend::Cpu, progress)
+                .map(|(summary, _)| summary)
+                .map_err(|r| {
+                    Error::Run(format!(
+                        "GPU device failed ({why}), and the CPU could not go on: {r}"
+                    ))
+                })
+        }
+        e => Err(e),
+    }
 }
 
 fn load(config: Option<&Path>, seed: Option<u64>) -> Result<Setup> {
@@ -551,7 +580,10 @@ fn run_command(config: Option<&Path>, run: RunArgs, stages: Stages) -> Result<()
         backend: run.common.backend,
         stages,
     };
-    let summary = run_compaction(&setup, &opts)?;
+    let summary = match run_compaction(&setup, &opts) {
+        Ok(s) => s,
+        Err(e) => after_gpu_loss(e, &output, run.gpu_loss, opts.progress)?,
+    };
     print_summary(&summary, &output);
     Ok(())
 }

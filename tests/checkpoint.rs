@@ -549,3 +549,50 @@ fn a_gpu_compaction_killed_and_resumed_on_the_gpu_writes_the_uninterrupted_outpu
     // downloaded: bit for bit here too.
     assert_same_outputs(&reference.join("run"), &run);
 }
+
+#[test]
+fn a_lost_gpu_stops_the_run_cleanly_or_goes_on_on_the_cpu() {
+    if common::gpu().is_none() {
+        return;
+    }
+    // The reference run's packing, so that no GPU packing stage runs before the loss.
+    let packing = reference().join("packing.csv");
+    let compact = |dir: &Path, extra: &[&str]| {
+        Command::new(BIN)
+            .arg("compact")
+            .arg(dir.join("survivor.toml"))
+            .arg("--packing")
+            .arg(&packing)
+            .args(["--quiet", "--backend", "gpu", "--output"])
+            .arg(dir.join("run"))
+            .args(extra)
+            // The device is destroyed at step 3000, after the checkpoints at outputs 2
+            // and 4 (steps 400 and 800, …).
+            .env("TABLETDEM_TEST_LOSE_GPU_AT_STEP", "3000")
+            .output()
+            .unwrap()
+    };
+    let dir = scratch("gpu-lost-stop");
+    let out = compact(&dir, &[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("GPU device failed: device lost") && stderr.contains("--backend cpu"),
+        "{stderr}"
+    );
+    assert!(
+        !checkpoints(&dir.join("run")).is_empty(),
+        "the last good checkpoints are kept"
+    );
+    let dir = scratch("gpu-lost-cpu");
+    let out = compact(&dir, &["--gpu-loss", "cpu"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("going on from the last checkpoint on the CPU"),
+        "{stderr}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("run/summary.json")).unwrap()).unwrap();
+    assert!(summary["compaction"]["after_ejection"]["porosity"].is_number());
+}

@@ -77,6 +77,18 @@ impl Device {
     }
 }
 
+/// Test hook: `TABLETDEM_TEST_LOSE_GPU_AT_STEP=N` destroys the GPU device at the first
+/// advance from step N on, as a driver reset would (tests/checkpoint.rs checks that the run
+/// stops cleanly, or goes on on the CPU with `--gpu-loss cpu`).
+fn lose_gpu_at() -> Option<u64> {
+    static AT: std::sync::OnceLock<Option<u64>> = std::sync::OnceLock::new();
+    *AT.get_or_init(|| {
+        std::env::var("TABLETDEM_TEST_LOSE_GPU_AT_STEP")
+            .ok()
+            .and_then(|v| v.parse().ok())
+    })
+}
+
 /// A simulation on either engine with the control stage's state.
 pub struct Engine<'d> {
     /// The state; on the GPU a copy refreshed by [`Engine::sync`].
@@ -125,6 +137,9 @@ impl<'d> Engine<'d> {
         }
         match &mut self.gpu {
             Some((gpu, g)) => {
+                if lose_gpu_at().is_some_and(|at| self.control.step >= at) {
+                    gpu.device.destroy();
+                }
                 let done = g.advance(gpu, steps)?;
                 self.control = g.control_state();
                 self.synced = done == 0 && self.synced;

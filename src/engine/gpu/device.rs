@@ -1,6 +1,7 @@
 //! Adapter and device selection.
 
 use serde::Serialize;
+use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
 
@@ -76,15 +77,31 @@ pub struct Gpu {
     pub limits: wgpu::Limits,
     /// Whether timestamp queries were enabled (the adapter offers them).
     pub timestamps: bool,
+    /// The first error the device reported outside an error scope, or its loss: wgpu's
+    /// default would panic; the engine turns it into [`Error::Device`] at its next wait or
+    /// read-back, so a lost GPU stops the run cleanly with its checkpoints kept.
+    fault: Arc<Mutex<Option<String>>>,
 }
 
 impl Gpu {
     /// Blocks until all submitted work has finished.
     pub fn wait(&self) -> Result<()> {
-        self.device
+        let polled = self
+            .device
             .poll(wgpu::PollType::wait_indefinitely())
             .map(|_| ())
-            .map_err(|e| Error::Run(format!("GPU poll failed: {e}")))
+            .map_err(|e| Error::Device(format!("poll failed: {e}")));
+        self.check()?;
+        polled
+    }
+
+    /// The device's fault (an error outside an error scope, or its loss), if it had one.
+    pub fn check(&self) -> Result<()> {
+        match self.fault.lock().map(|f| f.clone()) {
+            Ok(None) => Ok(()),
+            Ok(Some(why)) => Err(Error::Device(why)),
+            Err(_) => Err(Error::Device("the fault record was poisoned".into())),
+        }
     }
 
     /// Opens the best adapter, software ones (lavapipe) included; `Ok(None)` when there is
@@ -126,12 +143,41 @@ impl Gpu {
                 adapter.get_info().name
             ))
         })?;
+        let fault: Arc<Mutex<Option<String>>> = Arc::new(Mutex::new(None));
+        // The first error is kept; a loss, the likelier cause of what follows, replaces it.
+        let record = |fault: &Arc<Mutex<Option<String>>>, why: String, replace: bool| {
+            if let Ok(mut f) = fault.lock() {
+                if replace || f.is_none() {
+                    *f = Some(why);
+                }
+            }
+        };
+        let f = fault.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            let text = format!("{e}");
+            let lines: Vec<&str> = text
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect();
+            record(&f, lines.join(": "), false)
+        }));
+        let f = fault.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            let detail = if message.is_empty() {
+                String::new()
+            } else {
+                format!(": {message}")
+            };
+            record(&f, format!("device lost ({reason:?}){detail}"), true)
+        });
         Ok(Some(Gpu {
             adapter: summary(&adapter),
             device,
             queue,
             limits,
             timestamps,
+            fault,
         }))
     }
 }

@@ -151,12 +151,15 @@ pub fn read_buffer<T: Pod>(gpu: &Gpu, buffer: &wgpu::Buffer) -> Result<Vec<T>> {
     gpu.queue.submit([encoder.finish()]);
     let slice = staging.slice(..);
     slice.map_async(wgpu::MapMode::Read, |_| {});
-    gpu.device
+    let polled = gpu
+        .device
         .poll(wgpu::PollType::wait_indefinitely())
-        .map_err(|e| Error::Run(format!("GPU poll failed: {e}")))?;
+        .map_err(|e| Error::Device(format!("poll failed: {e}")));
+    gpu.check()?;
+    polled?;
     let view = slice
         .get_mapped_range()
-        .map_err(|e| Error::Run(format!("GPU readback failed: {e}")))?;
+        .map_err(|e| Error::Device(format!("read-back failed: {e}")))?;
     let out = bytemuck::cast_slice(&view).to_vec();
     drop(view);
     staging.unmap();
