@@ -344,7 +344,8 @@ impl GpuSimulation {
             if sim.params != first.params || sim.pairs.materials() != nm || sim.steps != first.steps
             {
                 return Err(Error::Run(format!(
-                    "tablet {t} of a GPU batch differs from tablet 0 in its stage parameters                      (dt, damping, skin, …), material count or step: batch members share them"
+                    "tablet {t} of a GPU batch differs from tablet 0 in its stage parameters \
+                     (dt, damping, skin, …), material count or step: batch members share them"
                 )));
             }
         }
