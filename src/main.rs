@@ -467,6 +467,7 @@ fn execute(cli: Cli) -> Result<()> {
                     "calibrated k1 = {:.0} N/m, kp = {:.0} N/m",
                     c.k1_n_per_m, c.kp_n_per_m
                 ),
+                Err(why) if why.starts_with("not run") => format!("calibration {why}"),
                 Err(why) => format!("calibration failed ({why})"),
             };
             println!(

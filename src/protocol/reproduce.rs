@@ -285,6 +285,11 @@ pub struct ReproduceOptions {
     pub published_only: bool,
 }
 
+/// The swelling-order verdict when two tablets reach their largest swelling at the same
+/// output.
+const TIED: &str = "not determined: two or more tablets reach their largest swelling at the \
+                    same output (e.g. all still swelling at the end of the run)";
+
 /// The calibration's "why not" of `--published-only`.
 const NOT_RUN: &str = "not run (--published-only)";
 
@@ -463,8 +468,10 @@ fn pp(v: Option<f64>, reference: f64) -> String {
     }
 }
 
-/// The names of `rows` in increasing time to maximum swelling (those with one).
-fn swelling_order(rows: &[&Row], set: SetOf) -> Vec<&'static str> {
+/// The names of `rows` in increasing time to maximum swelling (those with one), and
+/// whether two of the times are equal (then there is no order to compare: typically every
+/// tablet is still swelling at the end of the run).
+fn swelling_order(rows: &[&Row], set: SetOf) -> (Vec<&'static str>, bool) {
     let mut timed: Vec<(f64, &'static str)> = rows
         .iter()
         .filter_map(|r| {
@@ -474,7 +481,8 @@ fn swelling_order(rows: &[&Row], set: SetOf) -> Vec<&'static str> {
         })
         .collect();
     timed.sort_by(|a, b| a.0.total_cmp(&b.0));
-    timed.into_iter().map(|x| x.1).collect()
+    let tied = timed.windows(2).any(|w| w[0].0 == w[1].0);
+    (timed.into_iter().map(|x| x.1).collect(), tied)
 }
 
 /// The text of `reproduction.md`.
@@ -617,9 +625,11 @@ pub fn markdown(r: &Reproduction) -> String {
             .iter()
             .filter_map(|n| r.rows.iter().find(|row| row.article.name == *n))
             .collect();
-        let order = swelling_order(&ph101, get);
+        let (order, tied) = swelling_order(&ph101, get);
         let verdict = if order.len() < 3 {
             "not all three PH101 tablets were run".to_string()
+        } else if tied {
+            TIED.to_string()
         } else if order == ["PH101 ε0=22%", "PH101 ε0=15%", "PH101 ε0=10%"] {
             "matches: 22% < 15% < 10%".to_string()
         } else {
@@ -631,9 +641,11 @@ pub fn markdown(r: &Reproduction) -> String {
             .iter()
             .filter_map(|n| r.rows.iter().find(|row| row.article.name == *n))
             .collect();
-        let order = swelling_order(&ccs, get);
+        let (order, tied) = swelling_order(&ccs, get);
         let verdict = if order.len() < 3 {
             "not all three CCS tablets were run".to_string()
+        } else if tied {
+            TIED.to_string()
         } else if order.last() == Some(&"PH101/CCS 8%") {
             format!("matches (CCS 8% slowest): {}", order.join(" < "))
         } else {
@@ -762,11 +774,24 @@ mod tests {
 
     #[test]
     fn failed_runs_and_a_skipped_calibration_are_reported_not_hidden() {
+        // Every CCS tablet at its largest swelling at the same (last) output.
+        let tablet = |t: f64| TabletResult {
+            run_dir: PathBuf::new(),
+            peak_pressure_mpa: 160.0,
+            porosity_at_peak_pct: 5.0,
+            porosity_unloaded_pct: 13.0,
+            porosity_ejected_pct: 16.0,
+            volumes: Default::default(),
+            thickness_mm: 0.6,
+            time_to_max_swelling_s: Some(t),
+            max_swelling: Some(0.2),
+            ps_ratio_behind_front_min: Some(1.0),
+        };
         let rows = ARTICLE
             .iter()
             .map(|&article| Row {
                 article,
-                published: None,
+                published: article.name.starts_with("ph101_ccs").then(|| tablet(20.0)),
                 calibrated: None,
                 failed: if article.name == "ph101_eps10" {
                     vec!["published: target pressure 387 MPa not reached".into()]
@@ -785,6 +810,10 @@ mod tests {
         };
         let md = markdown(&r);
         assert!(md.contains("Not run (`--published-only`)"), "{md}");
+        assert!(
+            md.contains(&format!("- published, CCS order: {TIED}.")),
+            "a tie is no order: {md}"
+        );
         let label = ARTICLE
             .iter()
             .find(|a| a.name == "ph101_eps10")
