@@ -105,8 +105,9 @@ enum Command {
     /// tabletdem-calibrated k1/kp, compared with Table 8 and Fig. 6 in reproduction.md
     /// and reproduction.json.
     Reproduce {
-        /// Size of the tablets: tiny (a smoke test), reduced (2,000 spheres, within an hour
-        /// on 2 CPU cores) or full (the article's tablet, a GPU job).
+        /// Size of the tablets: tiny (a smoke test), reduced (2,000 spheres; the published
+        /// set takes about 45 min on 2 CPU cores, the calibration about an hour more) or
+        /// full (the article's tablet, a GPU job).
         #[arg(long, value_enum, default_value_t = Scale::Reduced)]
         scale: Scale,
         /// Formulations to run, comma-separated (default: all six); the calibration always
