@@ -341,3 +341,23 @@ fn swell_from_an_ejected_tablet_file_swells_it_without_bursting() {
     assert_eq!(vtu("s", "disintegration.pvd"), 3);
     assert!(dir.path().join("s/vtu/disintegration_002.vtu").exists());
 }
+
+#[test]
+fn a_tablet_too_big_for_the_gpu_bindings_is_refused_before_anything_is_allocated() {
+    let Some(gpu) = common::gpu() else { return };
+    let limit = gpu.limits.max_storage_buffer_binding_size;
+    // Twice the particles whose neighbour lists the largest binding holds.
+    let entry = std::mem::size_of::<tabletdem::engine::gpu::layout::GpuEntry>() as u64;
+    let n = 2 * limit / (tabletdem::engine::memory::NEIGHBOURS_PER_PARTICLE * entry);
+    drop(gpu);
+    let dir = tempfile::tempdir().unwrap();
+    let config = GOOD
+        .replace("count = 50", &format!("count = {n}"))
+        .replace("radius_m = 0.3e-3", "radius_m = 0.02");
+    let (code, stderr) = compact(dir.path(), &config, &["--backend", "gpu"]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("formulation particle count") && stderr.contains("largest storage binding"),
+        "{stderr}"
+    );
+}

@@ -144,6 +144,31 @@ pub fn named_packing(
     Ok(Some((particles, report)))
 }
 
+/// Refuses a tablet whose neighbour list (at [`NEIGHBOURS_PER_PARTICLE`] entries a
+/// particle) would not fit the GPU's largest storage binding, before anything is allocated.
+/// wgpu does not say how much memory a GPU has; the binding limit is what the engine's
+/// largest buffer must respect.
+///
+/// [`NEIGHBOURS_PER_PARTICLE`]: crate::engine::memory::NEIGHBOURS_PER_PARTICLE
+pub fn check_gpu_bindings(n_particles: u64, max_binding_bytes: u64) -> Result<()> {
+    let per = crate::engine::memory::NEIGHBOURS_PER_PARTICLE;
+    let entry = std::mem::size_of::<crate::engine::gpu::layout::GpuEntry>() as u64;
+    let needed = n_particles.saturating_mul(per * entry);
+    if needed > max_binding_bytes {
+        return Err(Error::invalid(
+            "formulation particle count",
+            n_particles,
+            format!(
+                "at most about {} particles on this GPU: its largest storage binding \
+                 ({max_binding_bytes} bytes) must hold the neighbour list, about {per} \
+                 entries of {entry} bytes a particle ({needed} bytes here); use --backend cpu",
+                max_binding_bytes / (per * entry)
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// A line warning about the time step, if it deserves one.
 pub fn dt_warning(setup: &Setup) -> Option<String> {
     match setup.dt_check {
@@ -190,6 +215,9 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         ));
     }
     let device = Device::open(opts.backend)?;
+    if let Device::Gpu(g) = &device {
+        check_gpu_bindings(n, g.limits.max_storage_buffer_binding_size)?;
+    }
     if opts.progress {
         eprintln!("engine: {}", device.describe());
     }
