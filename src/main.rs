@@ -52,16 +52,10 @@ enum Command {
     Resume {
         /// Checkpoint file, run directory or checkpoints/ directory.
         checkpoint: PathBuf,
-        /// Worker threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
-        /// Engine: `auto`, `gpu` or `cpu` (a run may resume on another engine than the one
-        /// that wrote the checkpoint; only the CPU engine resumes bit for bit).
-        #[arg(long, value_enum, default_value_t = Backend::Auto)]
-        backend: Backend,
+        /// `--backend` may differ from the run's (e.g. `cpu` after a lost GPU); `--seed`
+        /// is refused: the seed is the checkpoint's.
+        #[command(flatten)]
+        common: CommonArgs,
     },
     /// Pack, compact, unload and eject a tablet.
     Compact {
@@ -506,14 +500,16 @@ fn execute(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Run { config, run } => run_command(config.as_deref(), run, Stages::Whole),
-        Command::Resume {
-            checkpoint,
-            threads: n,
-            quiet,
-            backend,
-        } => {
-            threads(n)?;
-            let (summary, dir) = resume_run(&checkpoint, backend, !quiet)?;
+        Command::Resume { checkpoint, common } => {
+            if let Some(seed) = common.seed {
+                return Err(Error::invalid(
+                    "--seed",
+                    seed,
+                    "not with resume: the run goes on with its checkpoint's seed",
+                ));
+            }
+            threads(common.threads)?;
+            let (summary, dir) = resume_run(&checkpoint, common.backend, !common.quiet)?;
             print_summary(&summary, &dir);
             Ok(())
         }

@@ -368,9 +368,18 @@ impl<'s> Protocol<'s> {
         let params = crate::protocol::sim_params(setup, r_min);
         walls[UPPER_PUNCH].velocity_m_per_s = ControlState::loading(0).punch_velocity(&punch, dt);
         let sim = Simulation::new(packing, walls, setup.pairs.clone(), params);
-        let estimate = (profile.stroke_time_s * 1.3 / dt) as u64
+        let mut protocol = Protocol::new(setup, punch, show_progress);
+        protocol.frame(&sim);
+        Ok((protocol, sim))
+    }
+
+    /// The protocol of `punch` at the start of loading, nothing recorded yet.
+    fn new(setup: &'s Setup, punch: PunchControl, show_progress: bool) -> Protocol<'s> {
+        let cfg = &setup.config;
+        let dt = cfg.numerics.dt_s;
+        let estimate = (punch.profile.stroke_time_s * 1.3 / dt) as u64
             + (cfg.compaction.ejection_min_time_s / dt) as u64;
-        let mut protocol = Protocol {
+        Protocol {
             setup,
             punch,
             output_every: ((cfg.numerics.output_interval_s / dt).round() as u64).max(1),
@@ -382,9 +391,7 @@ impl<'s> Protocol<'s> {
             settled: false,
             frames: Vec::new(),
             progress: Progress::new("compaction", estimate, show_progress),
-        };
-        protocol.frame(&sim);
-        Ok((protocol, sim))
+        }
     }
 
     /// The protocol of a checkpointed state, the simulation and the control state it
@@ -394,25 +401,14 @@ impl<'s> Protocol<'s> {
         state: CompactionState,
         show_progress: bool,
     ) -> (Protocol<'s>, Simulation, ControlState) {
-        let cfg = &setup.config;
-        let dt = cfg.numerics.dt_s;
-        let estimate = (state.punch.profile.stroke_time_s * 1.3 / dt) as u64
-            + (cfg.compaction.ejection_min_time_s / dt) as u64;
-        let mut series = Series::new(&COLUMNS);
-        series.rows = state.rows;
-        let protocol = Protocol {
-            setup,
-            punch: state.punch,
-            output_every: ((cfg.numerics.output_interval_s / dt).round() as u64).max(1),
-            series,
-            phase: state.phase,
-            ejection_start: state.ejection_start,
-            at_peak: state.at_peak,
-            after_unloading: state.after_unloading,
-            settled: state.settled,
-            frames: state.frames,
-            progress: Progress::new("compaction", estimate, show_progress),
-        };
+        let mut protocol = Protocol::new(setup, state.punch, show_progress);
+        protocol.series.rows = state.rows;
+        protocol.phase = state.phase;
+        protocol.ejection_start = state.ejection_start;
+        protocol.at_peak = state.at_peak;
+        protocol.after_unloading = state.after_unloading;
+        protocol.settled = state.settled;
+        protocol.frames = state.frames;
         let sim = Simulation::from_state(state.sim, setup.pairs.clone());
         (protocol, sim, state.control)
     }

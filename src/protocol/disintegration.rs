@@ -245,12 +245,7 @@ pub struct DisintegrationState {
     pub sim: SimState,
     /// Updates done.
     pub update: u64,
-    base: f64,
-    r0_tablet: f64,
-    h0: f64,
-    top0: f64,
-    d_main: f64,
-    r_limit: f64,
+    start: Start,
     study: Option<PoreStudy>,
     snapshots: Vec<Snapshot>,
     frames: Vec<ParticleFrame>,
@@ -275,7 +270,7 @@ impl DisintegrationState {
 
     /// Initial tablet height H0 and the D that defines T*.
     pub fn scales(&self) -> (f64, f64) {
-        (self.h0, self.d_main)
+        (self.start.h0, self.start.d_main)
     }
 }
 
@@ -304,6 +299,7 @@ pub fn disintegrate(
 /// The measured start of a disintegration: the base, the tablet's radius and height, the
 /// initial top surface, D of the main component and the largest radius a particle can
 /// swell to.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 struct Start {
     base: f64,
     r0_tablet: f64,
@@ -418,14 +414,7 @@ pub fn disintegrate_resumable(
         DisintegrationStart::Resume(state) => {
             let s = *state;
             series.rows = s.rows;
-            let st = Start {
-                base: s.base,
-                r0_tablet: s.r0_tablet,
-                h0: s.h0,
-                top0: s.top0,
-                d_main: s.d_main,
-                r_limit: s.r_limit,
-            };
+            let st = s.start;
             let sim = Simulation::from_state(s.sim, setup.pairs.clone());
             (
                 sim,
@@ -622,12 +611,7 @@ pub fn disintegrate_resumable(
             let state = DisintegrationState {
                 sim: engine.sync()?.state(),
                 update,
-                base,
-                r0_tablet,
-                h0,
-                top0,
-                d_main,
-                r_limit,
+                start: st,
                 study: study.clone(),
                 snapshots: snapshots.clone(),
                 frames: frames.clone(),
