@@ -5,11 +5,13 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
-use tabletdem::config::{Config, Setup};
+use tabletdem::config::{Config, Setup, MAX_PARTICLES};
+use tabletdem::engine::gpu::Gpu;
 use tabletdem::engine::{Backend, Device};
 use tabletdem::io::packing::write_packing;
 use tabletdem::io::profile::read_profile;
 use tabletdem::protocol::analyze::{analyze, AnalyzeOptions};
+use tabletdem::protocol::bench::Order;
 use tabletdem::protocol::calibrate::{run_calibration, CalibrateOptions, Goal, OneTargetFit};
 use tabletdem::protocol::packing::{generate_packing, to_packed};
 use tabletdem::protocol::reproduce::{self, Scale};
@@ -99,9 +101,9 @@ enum Command {
     /// tabletdem-calibrated k1/kp, compared with Table 8 and Fig. 6 in reproduction.md
     /// and reproduction.json.
     Reproduce {
-        /// Size of the tablets: tiny (a smoke test), reduced (2,000 spheres; the published
-        /// set takes about 45 min on 2 CPU cores, the calibration about an hour more) or
-        /// full (the article's tablet, a GPU job).
+        /// Size of the tablets: tiny (a smoke test), reduced (2,000 spheres; the whole study
+        /// with the calibration took 40 min on 2 CPU cores) or full (the article's tablet,
+        /// a GPU job).
         #[arg(long, value_enum, default_value_t = Scale::Reduced)]
         scale: Scale,
         /// Formulations to run, comma-separated (default: all six); the calibration always
@@ -152,6 +154,35 @@ enum Command {
     },
     /// List the GPU adapters wgpu can see, best first, with their limits.
     Devices,
+    /// Engine throughput (particle-steps per second) against the particle count, on a
+    /// dense lattice tablet (12 loaded contacts a sphere, shuffled order): the CPU engine
+    /// and the best GPU adapter, with each GPU stage's time per step (`--stages`, timestamp
+    /// queries). Writes bench.json, bench.csv and bench.svg with --output.
+    Bench {
+        /// Configuration whose first material, contact law and step it uses (default: the
+        /// quick-start's).
+        config: Option<PathBuf>,
+        /// Particle counts, comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![1_000usize, 10_000, 100_000])]
+        particles: Vec<usize>,
+        /// Particle-steps timed at each size (steps = this / particles, 3 to 1000).
+        #[arg(long, default_value_t = 1e7)]
+        budget: f64,
+        /// Which engines: cpu, gpu (any adapter, software ones included) or both (the CPU
+        /// engine and the best GPU adapter, if there is one).
+        #[arg(long, value_enum, default_value_t = BenchEngines::Both)]
+        engines: BenchEngines,
+        /// Per-stage GPU times from timestamp queries (when the adapter has them).
+        #[arg(long)]
+        stages: bool,
+        /// Particle orders in memory, comma-separated: shuffled (as a packing's) and/or
+        /// lattice (neighbours at nearby indices, as a spatial reordering would give).
+        #[arg(long, value_enum, value_delimiter = ',', default_values_t = vec![Order::Shuffled])]
+        order: Vec<Order>,
+        /// Directory for bench.json, bench.csv and bench.svg.
+        #[arg(long)]
+        output: Option<PathBuf>,
+    },
     /// Check a configuration and print what it resolves to.
     Validate {
         /// Configuration file (TOML).
@@ -193,6 +224,14 @@ struct RunArgs {
     gpu_loss: GpuLoss,
     #[command(flatten)]
     common: CommonArgs,
+}
+
+/// Engines of `tabletdem bench`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum BenchEngines {
+    Cpu,
+    Gpu,
+    Both,
 }
 
 /// `--gpu-loss`.
@@ -308,6 +347,68 @@ fn print_summary(s: &RunSummary, dir: &Path) {
 
 fn execute(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Bench {
+            config,
+            particles,
+            budget,
+            engines,
+            stages,
+            order,
+            output,
+        } => {
+            use tabletdem::protocol::bench::{
+                bench_cpu, bench_gpu, line, steps_for, table, write_outputs,
+            };
+            if !(budget.is_finite() && budget >= 1.0) {
+                return Err(Error::invalid(
+                    "--budget",
+                    budget,
+                    "a number of particle-steps ≥ 1",
+                ));
+            }
+            if let Some(&n) = particles
+                .iter()
+                .find(|&&n| n == 0 || n as u64 > MAX_PARTICLES)
+            {
+                return Err(Error::invalid(
+                    "--particles",
+                    n,
+                    format!("counts 1..={MAX_PARTICLES}"),
+                ));
+            }
+            let setup = load(config.as_deref(), None)?;
+            let gpu = match engines {
+                BenchEngines::Cpu => None,
+                BenchEngines::Gpu => Some(Gpu::new()?.ok_or_else(|| {
+                    Error::invalid(
+                        "--engines",
+                        "gpu",
+                        "no GPU adapter found (try --engines cpu)",
+                    )
+                })?),
+                BenchEngines::Both => Gpu::new()?,
+            };
+            let mut rows = Vec::new();
+            for &n in &particles {
+                let steps = steps_for(n, budget);
+                for &order in &order {
+                    if engines != BenchEngines::Gpu {
+                        rows.push(bench_cpu(&setup, n, steps, order)?);
+                        eprintln!("{}", line(&rows[rows.len() - 1]));
+                    }
+                    if let Some(g) = &gpu {
+                        rows.push(bench_gpu(g, &setup, n, steps, stages, order)?);
+                        eprintln!("{}", line(&rows[rows.len() - 1]));
+                    }
+                }
+            }
+            print!("{}", table(&rows));
+            if let Some(dir) = output {
+                write_outputs(&dir, &rows)?;
+                println!("written to {}", dir.display());
+            }
+            Ok(())
+        }
         Command::Devices => {
             let adapters = tabletdem::engine::gpu::list_adapters();
             if adapters.is_empty() {

@@ -147,9 +147,16 @@ fn malformed_configs_and_inputs_are_refused_with_one_line_naming_the_field() {
 
 #[test]
 fn validate_accepts_every_shipped_config_and_help_lists_commands() {
-    let configs = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
-    for entry in std::fs::read_dir(configs).unwrap() {
-        let path = entry.unwrap().path();
+    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let full_size = std::fs::read_dir(configs.join("full-size")).unwrap();
+    let paths: Vec<_> = std::fs::read_dir(&configs)
+        .unwrap()
+        .chain(full_size)
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    assert_eq!(paths.len(), 13, "{paths:?}");
+    for path in paths {
         let o = Command::new(BIN)
             .arg("validate")
             .arg(&path)
@@ -165,7 +172,7 @@ fn validate_accepts_every_shipped_config_and_help_lists_commands() {
     }
     let o = Command::new(BIN).arg("--help").output().unwrap();
     let help = String::from_utf8_lossy(&o.stdout);
-    for cmd in ["run", "compact", "pack", "validate"] {
+    for cmd in ["run", "compact", "pack", "validate", "bench"] {
         assert!(help.contains(cmd), "{help}");
     }
     let o = Command::new(BIN)
@@ -360,4 +367,58 @@ fn a_tablet_too_big_for_the_gpu_bindings_is_refused_before_anything_is_allocated
         stderr.contains("formulation particle count") && stderr.contains("largest storage binding"),
         "{stderr}"
     );
+}
+
+#[test]
+fn bench_writes_its_ladder_and_refuses_bad_sizes() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, field) in [
+        (&["--particles", "0"][..], "--particles"),
+        (&["--budget", "NaN"][..], "--budget"),
+        (&["--order", "sorted"][..], "--order"),
+    ] {
+        let o = Command::new(BIN)
+            .args(["bench", "--engines", "cpu"])
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_ne!(o.status.code(), Some(0), "{args:?}");
+        assert!(err.contains(field), "{args:?}: {err}");
+    }
+    let out = dir.path().join("ladder");
+    let o = Command::new(BIN)
+        .args([
+            "bench",
+            "--engines",
+            "cpu",
+            "--particles",
+            "100,400",
+            "--order",
+            "shuffled,lattice",
+            "--budget",
+            "2000",
+            "--output",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let table = String::from_utf8_lossy(&o.stdout);
+    for row in ["cpu | Shuffled | 100 |", "cpu | Lattice | 400 |"] {
+        assert!(table.contains(row), "{row} in {table}");
+    }
+    let csv = std::fs::read_to_string(out.join("bench.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    assert!(std::fs::read_to_string(out.join("bench.svg"))
+        .unwrap()
+        .contains("<svg"));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
+    assert_eq!(json.as_array().map(|a| a.len()), Some(4));
 }

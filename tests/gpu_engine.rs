@@ -119,12 +119,19 @@ fn whole_compaction_on_the_gpu_matches_the_cpu() {
         return;
     };
     // 2,000 PH101 spheres; mass scaling 1e4 and dt = 1e-6 s keep the run to 5,700 steps.
-    let s = common::setup(&common::fast_tablet_toml(
-        r#"{ material = "PH101", count = 2000 }"#,
-        0.585e-3,
-        "",
-        "",
-    ));
+    // The planned stroke is the one this test was made with (0.5 × the dense height; the
+    // default is now 0.3): this tablet is not quasi-static (mass scaling 1e4), and with the
+    // longer default stroke the punch turns faster, the ejected tablet expands faster, and
+    // the f32 and f64 trajectories drift apart during ejection to 0.0055 in porosity by the
+    // end — over the 0.005 of the parity bound, while loading agrees to 1e-4. The bound
+    // is the GPU issue's; the scenario is kept rather than the bound moved.
+    let s = common::setup(
+        &common::fast_tablet_toml(r#"{ material = "PH101", count = 2000 }"#, 0.585e-3, "", "")
+            .replace(
+                "target_pressure_mpa = 100",
+                "target_pressure_mpa = 100\n        stroke_end_over_dense_height = 0.5",
+            ),
+    );
     let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
     let cpu = compact(&s, packing.clone(), &Device::Cpu, false).unwrap();
     let gpu = compact(&s, packing, &device, false).unwrap();

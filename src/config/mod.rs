@@ -134,7 +134,23 @@ pub struct FormulationSpec {
     /// Total number of spheres when the components give mass fractions.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub total_particles: Option<u64>,
+    /// Instead of `total_particles` (with mass fractions): the spheres that make a tablet of
+    /// this thickness in the die ([`tablet_particles`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tablet: Option<TabletSpec>,
     pub components: Vec<ComponentSpec>,
+}
+
+/// A compacted tablet that sets the sphere count: its thickness H, and η = H/H_s, its
+/// thickness over the height of its spheres' volume spread over the die (H_s, overlaps
+/// counted twice), as a run of the same formulation at the same pressure measures it
+/// (`summary.json`: `compaction.tablet_height_m / compaction.dense_height_m`). Luding
+/// contacts overlap, so η is not 1/(1 − porosity): 0.60–0.94 for the article's tablets.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TabletSpec {
+    pub thickness_m: f64,
+    pub thickness_over_dense_height: f64,
 }
 
 /// One component of the blend.
@@ -299,7 +315,7 @@ pub struct CompactionSpec {
 }
 
 fn default_stroke_end() -> f64 {
-    0.5
+    0.3
 }
 
 fn default_speed() -> f64 {
@@ -1078,15 +1094,34 @@ impl Config {
                     "only with mass fractions (the counts already give the total)",
                 ));
             }
+            if self.formulation.tablet.is_some() {
+                return Err(Error::invalid(
+                    "formulation.tablet",
+                    "given",
+                    "only with mass fractions (the counts already give the total)",
+                ));
+            }
             comps.iter().map(|c| c.count.unwrap_or(0)).collect()
         } else if by_mass {
-            let total = self.formulation.total_particles.ok_or_else(|| {
-                Error::invalid(
-                    "formulation.total_particles",
-                    "missing",
-                    "required when components give mass_fraction",
-                )
-            })?;
+            let total = match (self.formulation.total_particles, self.formulation.tablet) {
+                (Some(n), None) => n,
+                (None, Some(t)) => tablet_particles(t, self.die.radius_m, comps, &materials)?,
+                (Some(n), Some(_)) => {
+                    return Err(Error::invalid(
+                        "formulation.total_particles",
+                        n,
+                        "give total_particles or tablet, not both",
+                    ))
+                }
+                (None, None) => {
+                    return Err(Error::invalid(
+                        "formulation.total_particles",
+                        "missing",
+                        "required when components give mass_fraction (or formulation.tablet = \
+                         { thickness_m, porosity })",
+                    ))
+                }
+            };
             if !(1..=MAX_PARTICLES).contains(&total) {
                 return Err(Error::invalid(
                     "formulation.total_particles",
@@ -1156,6 +1191,53 @@ pub const MAX_SIZE_RATIO: f64 = 1000.0;
 /// Most simulated steps the swelling stage may plan: far inside u64 products of step counts
 /// and exact in f64 (2⁴⁸ ≈ 2.8·10¹⁴ steps, centuries at any speed this code reaches).
 pub const MAX_STAGE_STEPS: u64 = 1 << 48;
+
+/// The sphere count of a tablet of thickness H and η = H/H_s ([`TabletSpec`]) in a die of
+/// radius R, made of components with mass fractions w_i (density ρ_i, mean sphere volume
+/// E[V_i]):
+///
+/// N = (πR²·H/η) · Σ w_i/(ρ_i·E[V_i]) / Σ w_i/ρ_i,
+///
+/// the spheres' volume πR²·H_s over the blend's mean sphere volume (with
+/// N_i ∝ w_i/(ρ_i·E[V_i]), Σ N_i·E[V_i] is that volume). The fractions are checked by
+/// [`mass_fraction_counts`].
+pub fn tablet_particles(
+    tablet: TabletSpec,
+    die_radius_m: f64,
+    comps: &[ComponentSpec],
+    materials: &[Material],
+) -> Result<u64> {
+    positive("formulation.tablet.thickness_m", tablet.thickness_m)?;
+    in_range_open(
+        "formulation.tablet.thickness_over_dense_height",
+        tablet.thickness_over_dense_height,
+        0.0,
+        2.0,
+    )?;
+    let (mut per_volume, mut volume) = (0.0, 0.0);
+    for (c, m) in comps.iter().zip(materials) {
+        let w = c.mass_fraction.unwrap_or(0.0);
+        per_volume += w / (m.density_kg_per_m3 * m.size.mean_volume_m3());
+        volume += w / m.density_kg_per_m3;
+    }
+    let spheres = std::f64::consts::PI * die_radius_m.powi(2) * tablet.thickness_m
+        / tablet.thickness_over_dense_height;
+    let n = (spheres * per_volume / volume).round();
+    if !(n >= 1.0 && n <= MAX_PARTICLES as f64) {
+        return Err(Error::invalid(
+            "formulation.tablet",
+            format!(
+                "{{ thickness_m = {}, thickness_over_dense_height = {} }}",
+                tablet.thickness_m, tablet.thickness_over_dense_height
+            ),
+            format!(
+                "gives {n:.3e} spheres in the die of radius {die_radius_m} m: must be \
+                 1..={MAX_PARTICLES}"
+            ),
+        ));
+    }
+    Ok(n as u64)
+}
 
 /// Number counts from mass fractions: N_i ∝ w_i/(ρ_i·E[V_i]), rounded so they sum to
 /// `total`.
@@ -1302,5 +1384,75 @@ mod tests {
         };
         let w = mass(1) / (mass(0) + mass(1));
         assert!((w - 0.05).abs() < 0.001, "{w}");
+    }
+
+    #[test]
+    fn a_tablet_of_given_thickness_and_porosity_sets_the_count() {
+        let config = |formulation: &str| {
+            Config::from_toml(
+                &format!(
+                    "[formulation]\n{formulation}\n[die]\nradius_m = 5e-3\nheight_m = 6e-3\n\
+                     [compaction]\ntarget_pressure_mpa = 162\n"
+                ),
+                "t",
+            )
+            .unwrap()
+            .validate()
+        };
+        // The real tablet (10 mm × 2 mm) of a blend at η = 0.8: the spheres' volume is
+        // πR²·H/η (to the rounding of the counts) and the blend keeps its mass fractions.
+        let s = config(
+            r#"tablet = { thickness_m = 2e-3, thickness_over_dense_height = 0.8 }
+               components = [ { material = "PH101", mass_fraction = 0.92 },
+                              { material = "CCS", mass_fraction = 0.08 } ]"#,
+        )
+        .unwrap();
+        let volume = |i: usize| s.counts[i] as f64 * s.materials[i].size.mean_volume_m3();
+        let solid = std::f64::consts::PI * 25e-6 * 2e-3 / 0.8;
+        let total = s.counts.iter().sum::<u64>() as f64;
+        assert!(((volume(0) + volume(1)) / solid - 1.0).abs() < 2.0 / total);
+        let mass = |i: usize| volume(i) * s.materials[i].density_kg_per_m3;
+        assert!((mass(1) / (mass(0) + mass(1)) - 0.08).abs() < 1e-4);
+        assert!((4e5..1e6).contains(&total), "{total}");
+        // One material: N = πR²·H/(η·E[V]).
+        let one = config(
+            r#"tablet = { thickness_m = 2e-3, thickness_over_dense_height = 0.8 }
+               components = [ { material = "PH101", mass_fraction = 1.0 } ]"#,
+        )
+        .unwrap();
+        let want = (solid / one.materials[0].size.mean_volume_m3()).round() as u64;
+        assert_eq!(one.counts, vec![want]);
+        // Bad ones name the field.
+        for (formulation, field) in [
+            (
+                r#"tablet = { thickness_m = 2e-3, thickness_over_dense_height = 0.8 }
+                   total_particles = 100
+                   components = [ { material = "PH101", mass_fraction = 1.0 } ]"#,
+                "formulation.total_particles",
+            ),
+            (
+                r#"tablet = { thickness_m = 2e-3, thickness_over_dense_height = 0.8 }
+                   components = [ { material = "PH101", count = 100 } ]"#,
+                "formulation.tablet",
+            ),
+            (
+                r#"tablet = { thickness_m = -2e-3, thickness_over_dense_height = 0.8 }
+                   components = [ { material = "PH101", mass_fraction = 1.0 } ]"#,
+                "formulation.tablet.thickness_m",
+            ),
+            (
+                r#"tablet = { thickness_m = 2e-3, thickness_over_dense_height = 2.0 }
+                   components = [ { material = "PH101", mass_fraction = 1.0 } ]"#,
+                "formulation.tablet.thickness_over_dense_height",
+            ),
+            (
+                r#"tablet = { thickness_m = 2, thickness_over_dense_height = 0.8 }
+                   components = [ { material = "PH101", mass_fraction = 1.0 } ]"#,
+                "formulation.tablet",
+            ),
+        ] {
+            let e = config(formulation).unwrap_err().to_string();
+            assert!(e.contains(field), "{formulation}: {e}");
+        }
     }
 }

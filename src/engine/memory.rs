@@ -29,6 +29,8 @@ const MIN_CELLS: u64 = 64;
 const GPU_CELLS_PER_PARTICLE: u64 = 4;
 /// The GPU list's capacity over the list it holds (`GROWTH` in `engine::gpu::simulation`).
 const GPU_LIST_GROWTH: f64 = 1.25;
+/// The GPU list's smallest capacity per particle (`MIN_ENTRIES_PER_PARTICLE` there).
+const GPU_MIN_ENTRIES_PER_PARTICLE: u64 = 12;
 /// Particles per workgroup of the GPU's per-particle kernels (`WG`), one reduction partial
 /// each.
 const GPU_WORKGROUP: u64 = 64;
@@ -81,8 +83,14 @@ fn bytes<T>() -> u64 {
 /// list, the per-particle lists (a `Vec` header each) and the new list, and the new
 /// reference positions and radii, at once.
 pub fn cpu_estimate(n_particles: usize) -> MemoryEstimate {
+    cpu_estimate_with(n_particles, NEIGHBOURS_PER_PARTICLE as f64)
+}
+
+/// [`cpu_estimate`] with `entries_per_particle` list entries a particle (a measured
+/// tablet's, to check the estimate against what a run allocates).
+pub fn cpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> MemoryEstimate {
     let n = n_particles as u64;
-    let entries = NEIGHBOURS_PER_PARTICLE * n;
+    let entries = (entries_per_particle * n as f64).ceil() as u64;
     let entry = bytes::<NeighbourEntry>();
     let reference = bytes::<DVec3>() + bytes::<f64>();
     let cells = (CPU_CELLS_PER_PARTICLE * n).max(MIN_CELLS) + 1;
@@ -115,8 +123,14 @@ pub fn cpu_estimate(n_particles: usize) -> MemoryEstimate {
 /// The host keeps its own copy of the state as well: check the CPU side with
 /// [`cpu_estimate`] too.
 pub fn gpu_estimate(n_particles: usize) -> MemoryEstimate {
+    gpu_estimate_with(n_particles, NEIGHBOURS_PER_PARTICLE as f64)
+}
+
+/// [`gpu_estimate`] with `entries_per_particle` list entries a particle.
+pub fn gpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> MemoryEstimate {
     let n = n_particles as u64;
-    let capacity = ((NEIGHBOURS_PER_PARTICLE * n) as f64 * GPU_LIST_GROWTH) as u64;
+    let capacity = (entries_per_particle * n as f64 * GPU_LIST_GROWTH)
+        .max((GPU_MIN_ENTRIES_PER_PARTICLE * n) as f64) as u64;
     let entry = bytes::<GpuEntry>();
     let vec4 = bytes::<Vec4>();
     let cells = (GPU_CELLS_PER_PARTICLE * n).max(MIN_CELLS) + 1;
@@ -133,6 +147,52 @@ pub fn gpu_estimate(n_particles: usize) -> MemoryEstimate {
 }
 
 const GIB: f64 = (1u64 << 30) as f64;
+const MIB: f64 = (1u64 << 20) as f64;
+
+/// What a GPU offers the estimate: its name and its largest storage binding (bytes).
+#[derive(Debug, Clone, Copy)]
+pub struct GpuLimits<'a> {
+    pub name: &'a str,
+    pub max_binding_bytes: u64,
+}
+
+/// The estimate of a run of `n_particles` in words, as `run` prints it before allocating:
+/// bytes per particle and per neighbour-list entry (a contact or near pair), the total
+/// against the host's available memory and, on a GPU, the largest single buffer (the list
+/// entries, as it may grow) against the adapter's largest storage binding.
+pub fn describe(n_particles: usize, host_available: Option<u64>, gpu: Option<GpuLimits>) -> String {
+    let cpu = cpu_estimate(n_particles);
+    let per = |e: &MemoryEstimate| e.total() as f64 / n_particles.max(1) as f64;
+    let mut line = format!(
+        "memory estimate for {n_particles} particles ({NEIGHBOURS_PER_PARTICLE} list entries \
+         each): host {:.1} MiB ({:.0} B/particle, {} B/list entry)",
+        cpu.total() as f64 / MIB,
+        per(&cpu),
+        bytes::<NeighbourEntry>(),
+    );
+    if let Some(available) = host_available {
+        line += &format!(" of {:.1} GiB available", available as f64 / GIB);
+    }
+    if let Some(g) = gpu {
+        let e = gpu_estimate(n_particles);
+        // The entry buffer at its usual capacity (the list × the growth factor); the engine
+        // never makes it larger than the binding limit, and refuses a list that exceeds it.
+        let capacity =
+            ((NEIGHBOURS_PER_PARTICLE * n_particles as u64) as f64 * GPU_LIST_GROWTH) as u64;
+        let largest = capacity * bytes::<GpuEntry>();
+        line += &format!(
+            "; {} {:.1} MiB ({:.0} B/particle, {} B/list entry), largest buffer {:.1} MiB \
+             against its {:.1} MiB storage-binding limit",
+            g.name,
+            e.total() as f64 / MIB,
+            per(&e),
+            bytes::<GpuEntry>(),
+            largest as f64 / MIB,
+            g.max_binding_bytes as f64 / MIB,
+        );
+    }
+    line
+}
 
 /// Refuses a run of `n_particles` that would not fit in `available_bytes`.
 ///
@@ -269,6 +329,42 @@ mod tests {
             "{e}"
         );
         assert!(!e.contains('\n'));
+    }
+
+    #[test]
+    fn the_printed_estimate_gives_the_sizes_per_particle_and_per_entry() {
+        let text = describe(
+            1000,
+            Some(16 << 30),
+            Some(GpuLimits {
+                name: "the GPU (llvmpipe)",
+                max_binding_bytes: 128 << 20,
+            }),
+        );
+        let cpu = cpu_estimate(1000).total();
+        let gpu = gpu_estimate(1000).total();
+        for want in [
+            "memory estimate for 1000 particles (16 list entries each)".to_string(),
+            format!(
+                "host {:.1} MiB ({:.0} B/particle, 64 B/list entry)",
+                cpu as f64 / MIB,
+                cpu as f64 / 1000.0
+            ),
+            "of 16.0 GiB available".to_string(),
+            format!(
+                "the GPU (llvmpipe) {:.1} MiB ({:.0} B/particle, 32 B/list entry)",
+                gpu as f64 / MIB,
+                gpu as f64 / 1000.0
+            ),
+            // 16 · 1000 · 1.25 entries of 32 B.
+            format!(
+                "largest buffer {:.1} MiB against its 128.0 MiB",
+                20_000.0 * 32.0 / MIB
+            ),
+        ] {
+            assert!(text.contains(&want), "{want:?} in {text}");
+        }
+        assert!(!describe(10, None, None).contains("GPU"));
     }
 
     #[test]

@@ -47,7 +47,40 @@ pub struct SimState {
     pub steps: u64,
 }
 
+/// Heap bytes a vector holds (its capacity, not its length).
+fn held<T>(v: &Vec<T>) -> u64 {
+    (v.capacity() * std::mem::size_of::<T>()) as u64
+}
+
 impl Simulation {
+    /// Heap bytes the engine's arrays hold now (their capacities), to compare with
+    /// [`crate::engine::memory::cpu_estimate`] (the pair table, a few kB, not counted).
+    pub fn allocated_bytes(&self) -> u64 {
+        let p = &self.particles;
+        let (n, g, f) = (&self.neighbours, &self.grid, &self.forces);
+        held(&p.id)
+            + held(&p.pos)
+            + held(&p.vel)
+            + held(&p.omega)
+            + held(&p.radius)
+            + held(&p.radius_dry)
+            + held(&p.mass)
+            + held(&p.inertia)
+            + held(&p.material)
+            + held(&p.wetted)
+            + held(&self.wall_history)
+            + held(&n.offsets)
+            + held(&n.entries)
+            + held(&n.ref_pos)
+            + held(&n.ref_radius)
+            + held(&g.cell_start)
+            + held(&g.sorted)
+            + held(&g.cell_of)
+            + held(&f.force)
+            + held(&f.torque)
+            + held(&f.wall_force)
+    }
+
     /// The checkpointed part of the state.
     pub fn state(&self) -> SimState {
         SimState {
@@ -81,7 +114,14 @@ impl Simulation {
     }
 
     /// A simulation of `particles` between `walls`; builds the first neighbour list.
-    pub fn new(particles: Particles, walls: Walls, pairs: PairTable, params: SimParams) -> Self {
+    pub fn new(
+        mut particles: Particles,
+        walls: Walls,
+        pairs: PairTable,
+        params: SimParams,
+    ) -> Self {
+        // A packing grows its arrays as it is made: hold exactly the particles from here on.
+        particles.shrink_to_fit();
         let n = particles.len();
         let mut sim = Simulation {
             particles,

@@ -46,6 +46,20 @@ impl Particles {
         self.pos.is_empty()
     }
 
+    /// Frees every array's spare capacity.
+    pub fn shrink_to_fit(&mut self) {
+        self.id.shrink_to_fit();
+        self.pos.shrink_to_fit();
+        self.vel.shrink_to_fit();
+        self.omega.shrink_to_fit();
+        self.radius.shrink_to_fit();
+        self.radius_dry.shrink_to_fit();
+        self.mass.shrink_to_fit();
+        self.inertia.shrink_to_fit();
+        self.material.shrink_to_fit();
+        self.wetted.shrink_to_fit();
+    }
+
     /// Adds a dry sphere at rest; `density` in kg/m³. Its id is its index.
     pub fn push(&mut self, pos: DVec3, radius_m: f64, material: u32, density: f64) {
         let mass = density * 4.0 / 3.0 * std::f64::consts::PI * radius_m.powi(3);

@@ -61,6 +61,10 @@ pub struct CompactionSummary {
     pub after_ejection: StagePorosity,
     pub tablet_height_m: f64,
     pub tablet_radius_m: f64,
+    /// H_s: the spheres' volume spread over the die cross-section (overlaps counted twice).
+    /// `tablet_height_m` / H_s is what `formulation.tablet` needs to size another tablet of
+    /// this formulation and pressure.
+    pub dense_height_m: f64,
     pub steps: u64,
     /// Neighbour-list builds over the run.
     pub neighbour_builds: u64,
@@ -569,6 +573,8 @@ impl<'s> Protocol<'s> {
                 .expect("unloading ends before ejection"),
             tablet_height_m: after_ejection.height_m,
             tablet_radius_m: after_ejection.radius_m,
+            dense_height_m: sim.particles.sphere_volume_m3()
+                / (std::f64::consts::PI * cfg.die.radius_m.powi(2)),
             after_ejection,
             steps: sim.steps,
             neighbour_builds: sim.neighbours.builds,

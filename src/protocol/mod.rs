@@ -2,6 +2,7 @@
 //! ejection, and the whole-run driver that writes the outputs.
 
 pub mod analyze;
+pub mod bench;
 pub mod calibrate;
 pub mod checkpoint;
 pub mod compaction;

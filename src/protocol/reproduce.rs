@@ -196,6 +196,9 @@ pub struct TabletResult {
     pub volumes: [String; 3],
     pub thickness_mm: f64,
     pub time_to_max_swelling_s: Option<f64>,
+    /// Time to 90% of the largest swelling (process s): a speed that a plateau's noise, or
+    /// a curve still rising at the end of the run, does not decide.
+    pub time_to_90_percent_swelling_s: Option<f64>,
     pub max_swelling: Option<f64>,
     /// PS/PS0 behind the front: its smallest value over the run.
     pub ps_ratio_behind_front_min: Option<f64>,
@@ -220,6 +223,10 @@ impl TabletResult {
             ],
             thickness_mm: 1e3 * c.tablet_height_m,
             time_to_max_swelling_s: s.swelling.as_ref().map(|w| w.time_to_max_swelling_s),
+            time_to_90_percent_swelling_s: s
+                .swelling
+                .as_ref()
+                .map(|w| w.time_to_90_percent_swelling_s),
             max_swelling: s.swelling.as_ref().map(|w| w.max_swelling),
             ps_ratio_behind_front_min: s
                 .pores
@@ -251,6 +258,8 @@ pub struct CalibratedSet {
     /// The final porosity the chosen stiffnesses give at the target pressure.
     pub final_porosity: f64,
     pub converged: bool,
+    /// The calibration's note: how the search ended (why, when it did not converge).
+    pub note: String,
     pub candidates: usize,
     /// Given with `--calibrated` rather than calibrated by this run.
     pub given: bool,
@@ -285,10 +294,31 @@ pub struct ReproduceOptions {
     pub published_only: bool,
 }
 
-/// The swelling-order verdict when two tablets reach their largest swelling at the same
-/// output.
-const TIED: &str = "not determined: two or more tablets reach their largest swelling at the \
-                    same output (e.g. all still swelling at the end of the run)";
+/// The swelling-order verdict when two tablets have the same time (the same output).
+const TIED: &str = "not determined: two or more tablets have the same time (the same output; \
+                    e.g. all still swelling at the end of the run)";
+
+/// A group of tablets whose swelling order the article gives: its name, the
+/// formulations, whether an order (fastest first) matches the article's, and the words
+/// for a match.
+type OrderGroup = (
+    &'static str,
+    [&'static str; 3],
+    fn(&[&str]) -> bool,
+    &'static str,
+);
+
+/// How fast a tablet swells: the measure's name and its value (process s).
+type Measure = (&'static str, fn(&TabletResult) -> Option<f64>);
+
+/// The two swelling-speed measures the order is judged by: the article's (time to the
+/// maximum normalised swelling) and the time to 90% of the maximum.
+const MEASURES: [Measure; 2] = [
+    ("time to the maximum", |t| t.time_to_max_swelling_s),
+    ("time to 90% of the maximum", |t| {
+        t.time_to_90_percent_swelling_s
+    }),
+];
 
 /// The calibration's "why not" of `--published-only`.
 const NOT_RUN: &str = "not run (--published-only)";
@@ -337,6 +367,7 @@ pub fn reproduce(opts: &ReproduceOptions) -> Result<Reproduction> {
             target_porosity: CALIBRATION_TARGET.porosity,
             final_porosity: f64::NAN,
             converged: true,
+            note: "given with --calibrated".to_string(),
             candidates: 0,
             given: true,
         }),
@@ -363,6 +394,7 @@ pub fn reproduce(opts: &ReproduceOptions) -> Result<Reproduction> {
                     target_porosity: CALIBRATION_TARGET.porosity,
                     final_porosity: fit.targets.first().map_or(f64::NAN, |t| t.final_porosity),
                     converged: fit.converged,
+                    note: fit.note.clone(),
                     candidates: fit.candidates.len(),
                     given: false,
                 }),
@@ -468,17 +500,13 @@ fn pp(v: Option<f64>, reference: f64) -> String {
     }
 }
 
-/// The names of `rows` in increasing time to maximum swelling (those with one), and
-/// whether two of the times are equal (then there is no order to compare: typically every
-/// tablet is still swelling at the end of the run).
-fn swelling_order(rows: &[&Row], set: SetOf) -> (Vec<&'static str>, bool) {
+/// The names of `rows` in increasing `measure` (those with one), and whether two of the
+/// times are equal (then there is no order to compare: typically every tablet is still
+/// swelling at the end of the run).
+fn swelling_order(rows: &[&Row], set: SetOf, measure: Measure) -> (Vec<&'static str>, bool) {
     let mut timed: Vec<(f64, &'static str)> = rows
         .iter()
-        .filter_map(|r| {
-            set(r)
-                .and_then(|t| t.time_to_max_swelling_s)
-                .map(|t| (t, r.article.label))
-        })
+        .filter_map(|r| set(r).and_then(measure.1).map(|t| (t, r.article.label)))
         .collect();
     timed.sort_by(|a, b| a.0.total_cmp(&b.0));
     let tied = timed.windows(2).any(|w| w[0].0 == w[1].0);
@@ -518,7 +546,7 @@ pub fn markdown(r: &Reproduction) -> String {
                 md,
                 "## Calibration\n\nk1 = {:.0} N/m, kp = {:.0} N/m ({} candidates, {}): the \
                  PH101 ε0 = 15% tablet then gives {:.2}% after ejection at {} MPa against \
-                 the target {:.1}%. Files: `calibration/`.\n",
+                 the target {:.1}%. The search: {}. Files: `calibration/`.\n",
                 c.k1_n_per_m,
                 c.kp_n_per_m,
                 c.candidates,
@@ -529,7 +557,8 @@ pub fn markdown(r: &Reproduction) -> String {
                 },
                 100.0 * c.final_porosity,
                 c.target_pressure_mpa,
-                100.0 * c.target_porosity
+                100.0 * c.target_porosity,
+                c.note
             );
         }
         Err(why) if why == NOT_RUN => {
@@ -597,62 +626,66 @@ pub fn markdown(r: &Reproduction) -> String {
     md.push_str("\n## Swelling order (Fig. 6)\n\n");
     md.push_str(
         "The article: the 22% tablet swells fastest, then 15%, then 10%; CCS 8% is the \
-         slowest of the CCS tablets. Time to the maximum normalised swelling (process s):\n\n\
-         | formulation | published | calibrated |\n|---|---|---|\n",
+         slowest of the CCS tablets. Its measure is the time to the maximum normalised \
+         swelling; a tablet still swelling at the end of the run reaches its maximum at the \
+         last output, so the time to 90% of the maximum is given too (process s):\n\n\
+         | formulation | published: to max | to 90% | calibrated: to max | to 90% |\n\
+         |---|---|---|---|---|\n",
     );
     for row in &r.rows {
+        let cell = |t: Option<&TabletResult>, m: Measure| num(t.and_then(m.1), 1);
+        let (p, c) = (row.published.as_ref(), row.calibrated.as_ref());
         let _ = writeln!(
             md,
-            "| {} | {} | {} |",
+            "| {} | {} | {} | {} | {} |",
             row.article.label,
-            num(
-                row.published
-                    .as_ref()
-                    .and_then(|t| t.time_to_max_swelling_s),
-                1
-            ),
-            num(
-                row.calibrated
-                    .as_ref()
-                    .and_then(|t| t.time_to_max_swelling_s),
-                1
-            )
+            cell(p, MEASURES[0]),
+            cell(p, MEASURES[1]),
+            cell(c, MEASURES[0]),
+            cell(c, MEASURES[1])
         );
     }
+    // The article's orders: the PH101 tablets fastest to slowest, and CCS 8% the slowest.
+    let groups: [OrderGroup; 2] = [
+        (
+            "PH101",
+            ["ph101_eps22", "ph101_eps15", "ph101_eps10"],
+            |o| o == ["PH101 ε0=22%", "PH101 ε0=15%", "PH101 ε0=10%"],
+            "matches (22% < 15% < 10%)",
+        ),
+        (
+            "CCS",
+            ["ph101_ccs2", "ph101_ccs5", "ph101_ccs8"],
+            |o| o.last() == Some(&"PH101/CCS 8%"),
+            "matches (CCS 8% slowest)",
+        ),
+    ];
     let mut verdicts: Vec<String> = Vec::new();
     for (set, get) in SETS {
-        let ph101: Vec<&Row> = ["ph101_eps22", "ph101_eps15", "ph101_eps10"]
-            .iter()
-            .filter_map(|n| r.rows.iter().find(|row| row.article.name == *n))
-            .collect();
-        let (order, tied) = swelling_order(&ph101, get);
-        let verdict = if order.len() < 3 {
-            "not all three PH101 tablets were run".to_string()
-        } else if tied {
-            TIED.to_string()
-        } else if order == ["PH101 ε0=22%", "PH101 ε0=15%", "PH101 ε0=10%"] {
-            "matches: 22% < 15% < 10%".to_string()
-        } else {
-            format!("does not match: {}", order.join(" < "))
-        };
-        let _ = writeln!(md, "\n- {set}, PH101 order: {verdict}.");
-        verdicts.push(format!("{set} PH101 swelling order {verdict}"));
-        let ccs: Vec<&Row> = ["ph101_ccs2", "ph101_ccs5", "ph101_ccs8"]
-            .iter()
-            .filter_map(|n| r.rows.iter().find(|row| row.article.name == *n))
-            .collect();
-        let (order, tied) = swelling_order(&ccs, get);
-        let verdict = if order.len() < 3 {
-            "not all three CCS tablets were run".to_string()
-        } else if tied {
-            TIED.to_string()
-        } else if order.last() == Some(&"PH101/CCS 8%") {
-            format!("matches (CCS 8% slowest): {}", order.join(" < "))
-        } else {
-            format!("does not match: {}", order.join(" < "))
-        };
-        let _ = writeln!(md, "- {set}, CCS order: {verdict}.");
-        verdicts.push(format!("{set} CCS swelling order {verdict}"));
+        md.push('\n');
+        for (group, names, matches, yes) in groups {
+            let rows: Vec<&Row> = names
+                .iter()
+                .filter_map(|n| r.rows.iter().find(|row| row.article.name == *n))
+                .collect();
+            for measure in MEASURES {
+                let (order, tied) = swelling_order(&rows, get, measure);
+                let verdict = if order.len() < 3 {
+                    format!("not all three {group} tablets were run")
+                } else if tied {
+                    TIED.to_string()
+                } else if matches(&order) {
+                    format!("{yes}: {}", order.join(" < "))
+                } else {
+                    format!("does not match: {}", order.join(" < "))
+                };
+                let _ = writeln!(md, "- {set}, {group} order by {}: {verdict}.", measure.0);
+                verdicts.push(format!(
+                    "{set} {group} swelling order by {} {verdict}",
+                    measure.0
+                ));
+            }
+        }
     }
 
     md.push_str(
@@ -784,6 +817,7 @@ mod tests {
             volumes: Default::default(),
             thickness_mm: 0.6,
             time_to_max_swelling_s: Some(t),
+            time_to_90_percent_swelling_s: Some(t - 3.0),
             max_swelling: Some(0.2),
             ps_ratio_behind_front_min: Some(1.0),
         };
@@ -811,8 +845,20 @@ mod tests {
         let md = markdown(&r);
         assert!(md.contains("Not run (`--published-only`)"), "{md}");
         assert!(
-            md.contains(&format!("- published, CCS order: {TIED}.")),
+            md.contains(&format!(
+                "- published, CCS order by time to the maximum: {TIED}."
+            )),
             "a tie is no order: {md}"
+        );
+        assert!(
+            md.contains(&format!(
+                "- published, CCS order by time to 90% of the maximum: {TIED}."
+            )),
+            "{md}"
+        );
+        assert!(
+            md.contains("- published, PH101 order by time to the maximum: not all three"),
+            "{md}"
         );
         let label = ARTICLE
             .iter()

@@ -215,6 +215,24 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         ));
     }
     let device = Device::open(opts.backend)?;
+    if opts.progress {
+        let name = device.describe();
+        let gpu = match &device {
+            Device::Gpu(g) => Some(crate::engine::memory::GpuLimits {
+                name: &name,
+                max_binding_bytes: g.limits.max_storage_buffer_binding_size,
+            }),
+            Device::Cpu => None,
+        };
+        eprintln!(
+            "{}",
+            crate::engine::memory::describe(
+                n as usize,
+                crate::engine::memory::available_system_memory(),
+                gpu
+            )
+        );
+    }
     if let Device::Gpu(g) = &device {
         check_gpu_bindings(n, g.limits.max_storage_buffer_binding_size)?;
     }

@@ -67,9 +67,15 @@ pub fn neighbours(
     for l in &lists {
         offsets.push(offsets.last().copied().unwrap_or(0) + l.len() as u32);
     }
+    // One allocation of the exact length (collecting the flattened lists would grow the
+    // vector by doubling: up to twice the bytes of the engine's largest array).
+    let mut entries = Vec::with_capacity(offsets[n] as usize);
+    for l in lists {
+        entries.extend(l);
+    }
     NeighbourList {
         offsets,
-        entries: lists.into_iter().flatten().collect(),
+        entries,
         ref_pos: particles.pos.clone(),
         ref_radius: particles.radius.clone(),
         builds: old.builds + 1,

@@ -586,6 +586,54 @@ impl GpuSimulation {
         Ok(sim_gpu)
     }
 
+    /// Bytes of GPU memory the engine's buffers hold now (the sum of their sizes; the swell
+    /// stage's few small buffers and the read-back staging buffers not counted), to compare
+    /// with [`crate::engine::memory::gpu_estimate`].
+    pub fn allocated_bytes(&self) -> u64 {
+        let b = &self.b;
+        [
+            &b.params,
+            &b.grid,
+            &b.list,
+            &b.control_params,
+            &b.scan_cells,
+            &b.scan_n,
+            &b.pos_hi,
+            &b.pos_lo,
+            &b.vel,
+            &b.omega,
+            &b.info,
+            &b.ref_hi,
+            &b.ref_lo,
+            &b.offsets,
+            &b.entries,
+            &b.new_offsets,
+            &b.new_entries,
+            &b.cell_start,
+            &b.cursor,
+            &b.cell_of,
+            &b.sorted,
+            &b.cell_sums,
+            &b.n_sums,
+            &b.wall_hist,
+            &b.pairs,
+            &b.wall_pairs,
+            &b.walls,
+            &b.force,
+            &b.torque,
+            &b.wall_force,
+            &b.partials,
+            &b.reduction,
+            &b.ctrl,
+            &b.tablets,
+            &b.args,
+            &b.dry,
+        ]
+        .iter()
+        .map(|buffer| buffer.size())
+        .sum()
+    }
+
     /// Particles on the device.
     pub fn len(&self) -> usize {
         self.n as usize

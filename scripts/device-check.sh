@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# The device check of issue 9, for a session lent a GPU machine (docs/performance.md):
+# GPU tests, the throughput ladder with per-stage times, and a short full-size compaction,
+# everything written under $OUT. Run from the repository root, e.g. through the device
+# tool with `carry: [".gl", "dist"]`:
+#
+#   bash scripts/device-check.sh
+#
+# It uses dist/tabletdem (and dist/tests/*, test executables built here with
+# `cargo test --release --no-run`) when there is no cargo on the machine. Vulkan's loader
+# comes from .gl/*.deb (the device README's recipe) when the machine has none.
+set -u
+OUT=${OUT:-/tmp/out}
+mkdir -p "$OUT"
+exec > >(tee "$OUT/device-check.log") 2>&1
+
+if ! ldconfig -p | grep -q libvulkan && ls .gl/*.deb > /dev/null 2>&1; then
+    for f in .gl/*.deb; do dpkg -x "$f" /; done
+    ldconfig
+fi
+if [ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ]; then
+    export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+fi
+export TABLETDEM_REQUIRE_GPU=1
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv || true
+
+if command -v cargo > /dev/null; then
+    cargo build --release || exit 1
+    BIN=target/release/tabletdem
+    TESTS="cargo test --release --test gpu --test gpu_engine --test gpu_forces --test gpu_maps --test memory"
+else
+    BIN=dist/tabletdem
+    TESTS=""
+fi
+"$BIN" devices
+
+echo "== GPU tests"
+if [ -n "$TESTS" ]; then
+    $TESTS 2>&1 | tail -40
+else
+    for t in dist/tests/*; do
+        echo "-- $t"
+        "$t" 2>&1 | tail -8
+    done
+fi
+
+echo "== throughput ladder (dense lattice tablet)"
+timeout 240 "$BIN" bench --engines both --stages --budget 1e8 --order shuffled,lattice \
+    --particles 10000,100000,300000,1000000,3000000 --output "$OUT/bench"
+
+echo "== full-size compaction, 150 s of it (PH101 eps0 = 15%, article's speed and dt)"
+mkdir -p "$OUT/full"
+sed 's/^name = .*/name = "device_check_full_size"/' configs/full-size/ph101_eps15.toml \
+    > "$OUT/full/config.toml"
+printf '\n[output]\ncheckpoint_every_outputs = 5\ncheckpoint_interval_s = 0\n' >> "$OUT/full/config.toml"
+timeout 150 "$BIN" compact "$OUT/full/config.toml" --backend gpu --output "$OUT/full/run" --force
+ls -la "$OUT/full/run" || true
+rm -rf "$OUT/full/run/checkpoints"

@@ -1,0 +1,376 @@
+//! `tabletdem bench`: engine throughput in particle-steps per second against the particle
+//! count, on the CPU engine and on a GPU, with the GPU's per-stage times from timestamp
+//! queries (issue 9). Results go into `docs/performance.md`.
+//!
+//! The state is a dense lattice tablet ([`lattice_tablet`]), built in milliseconds at any
+//! size, so that the ladder reaches 10⁶ particles and beyond without a packing and a
+//! compaction (hours at that size on a CPU). Its list is as long as a compacted tablet's
+//! (10–12 entries a sphere, against the 13.4 of the 10,000-sphere PH101 tablet at 100 MPa)
+//! and most of it is loaded contacts, so a step costs what a compaction step costs; its
+//! particles are stored in a shuffled order, as a packing's insertion order is not
+//! spatial either.
+
+use std::f64::consts::PI;
+use std::path::Path;
+use std::time::Instant;
+
+use glam::DVec3;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::config::Setup;
+use crate::engine::gpu::{Gpu, GpuSimulation};
+use crate::engine::state::{die_walls, Particles, UPPER_PUNCH};
+use crate::engine::Simulation;
+use crate::error::{Error, Result};
+
+/// Overlap of lattice neighbours as a fraction of the diameter: δ/R* = 0.08, a light load.
+pub const LATTICE_OVERLAP: f64 = 0.02;
+/// Relative spread of the lattice spheres' radii (uniform), so that contacts differ.
+pub const LATTICE_RADIUS_SPREAD: f64 = 0.05;
+
+/// A dense tablet of `n` spheres of the setup's first material (radius D50/2, ±5%) on a
+/// face-centred cubic lattice whose neighbours overlap by [`LATTICE_OVERLAP`] of a diameter,
+/// in a die as tall as its radius between the two punches, every wall touching the outer
+/// spheres; the particle order shuffled with the setup's seed (or, with `order` =
+/// [`Order::Lattice`], layer by layer: neighbours at nearby indices, what a spatial
+/// reordering would give). Step parameters are the setup's (dt, mass scaling, damping,
+/// skin).
+pub fn lattice_tablet(setup: &Setup, n: usize, order: Order) -> Result<Simulation> {
+    if n == 0 {
+        return Err(Error::invalid("--particles", 0, "at least 1 particle"));
+    }
+    let m = &setup.materials[0];
+    let r = 0.5 * m.d50_m;
+    let d_nn = 2.0 * r * (1.0 - LATTICE_OVERLAP);
+    let a = d_nn * std::f64::consts::SQRT_2;
+    // 4 spheres per cube a³; a cylinder of height = radius holds n: π R³ · 4/a³ = n, with a
+    // margin for the spheres the boundary cuts away.
+    let radius = (1.2 * n as f64 * a.powi(3) / (4.0 * PI)).cbrt() + a;
+    let cells = (radius / a).ceil() as i64 + 1;
+    let basis = [
+        DVec3::ZERO,
+        DVec3::new(0.5, 0.5, 0.0),
+        DVec3::new(0.5, 0.0, 0.5),
+        DVec3::new(0.0, 0.5, 0.5),
+    ];
+    let mut sites = Vec::new();
+    for k in 0..2 * cells {
+        for j in -cells..=cells {
+            for i in -cells..=cells {
+                for b in basis {
+                    let p = (DVec3::new(i as f64, j as f64, k as f64) + b) * a
+                        + DVec3::new(0.0, 0.0, r);
+                    if p.truncate().length() <= radius - r {
+                        sites.push(p);
+                    }
+                }
+            }
+        }
+    }
+    // The n lowest sites (a flat top), then a shuffled order.
+    sites.sort_by(|p, q| {
+        p.z.total_cmp(&q.z)
+            .then(p.y.total_cmp(&q.y))
+            .then(p.x.total_cmp(&q.x))
+    });
+    if sites.len() < n {
+        return Err(Error::Run(format!(
+            "the lattice holds {} sites, fewer than {n}",
+            sites.len()
+        )));
+    }
+    sites.truncate(n);
+    let mut rng = ChaCha8Rng::seed_from_u64(setup.config.numerics.seed);
+    if order == Order::Shuffled {
+        sites.shuffle(&mut rng);
+    }
+    let mut particles = Particles::default();
+    for p in sites {
+        let ri = r * (1.0 + LATTICE_RADIUS_SPREAD * (2.0 * rng.random::<f64>() - 1.0));
+        particles.push(p, ri, 0, m.density_kg_per_m3);
+    }
+    let top = particles
+        .pos
+        .iter()
+        .zip(&particles.radius)
+        .map(|(p, r)| p.z + r)
+        .fold(0.0, f64::max);
+    let outer = particles
+        .pos
+        .iter()
+        .zip(&particles.radius)
+        .map(|(p, r)| p.truncate().length() + r)
+        .fold(0.0, f64::max);
+    let overlap = 2.0 * r * LATTICE_OVERLAP;
+    let mut walls = die_walls(outer - overlap, top - overlap);
+    walls[UPPER_PUNCH].enabled = true;
+    walls[UPPER_PUNCH].velocity_m_per_s = 0.0;
+    let r_min = particles
+        .radius
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let params = crate::protocol::sim_params(setup, r_min);
+    Ok(Simulation::new(
+        particles,
+        walls,
+        setup.pairs.clone(),
+        params,
+    ))
+}
+
+/// The particles' order in memory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Order {
+    /// Random, as a packing's insertion order is (the engines do not reorder).
+    Shuffled,
+    /// Lattice order, layer by layer: what sorting the particles by cell would give.
+    Lattice,
+}
+
+/// One measurement of the ladder.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchRow {
+    /// `cpu` or the GPU adapter's name.
+    pub engine: String,
+    pub order: Order,
+    pub particles: usize,
+    /// Neighbour-list entries per particle (both directions stored).
+    pub entries_per_particle: f64,
+    pub steps: u64,
+    /// Wall time of the timed steps (s).
+    pub seconds: f64,
+    pub particle_steps_per_s: f64,
+    /// GPU only, with `--stages`: seconds per step of each stage, from timestamp queries
+    /// around every dispatch (their sum is a little more than a step: timing each
+    /// dispatch on its own adds to it).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub stages: Vec<(String, f64)>,
+    /// Why a size did not run (e.g. it exceeds the adapter's storage binding).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub skipped: Option<String>,
+}
+
+/// Steps timed at `n` particles: about `budget` particle-steps, at least 3 and at most 1000.
+pub fn steps_for(n: usize, budget: f64) -> u64 {
+    ((budget / n as f64).round() as u64).clamp(3, 1000)
+}
+
+/// Times `steps` CPU steps of the lattice tablet of `n` spheres (after 2 steps that make
+/// its contact histories).
+pub fn bench_cpu(setup: &Setup, n: usize, steps: u64, order: Order) -> Result<BenchRow> {
+    let mut sim = lattice_tablet(setup, n, order)?;
+    for _ in 0..2 {
+        sim.step();
+    }
+    let start = Instant::now();
+    for _ in 0..steps {
+        sim.step();
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    Ok(BenchRow {
+        engine: "cpu".into(),
+        order,
+        particles: n,
+        entries_per_particle: sim.neighbours.entries.len() as f64 / n as f64,
+        steps,
+        seconds,
+        particle_steps_per_s: (n as u64 * steps) as f64 / seconds,
+        stages: Vec::new(),
+        skipped: None,
+    })
+}
+
+/// Times `steps` GPU steps (whole steps as runs take them: rebuild when flagged, forces,
+/// integrate, reduce, control) of the lattice tablet of `n` spheres, after as many
+/// warm-up steps; with `stages`, the per-stage times over 20 more.
+pub fn bench_gpu(
+    gpu: &Gpu,
+    setup: &Setup,
+    n: usize,
+    steps: u64,
+    stages: bool,
+    order: Order,
+) -> Result<BenchRow> {
+    let sim = lattice_tablet(setup, n, order)?;
+    let entries = sim.neighbours.entries.len() as f64 / n as f64;
+    let mut row = BenchRow {
+        engine: gpu.adapter.name.clone(),
+        order,
+        particles: n,
+        entries_per_particle: entries,
+        steps,
+        seconds: f64::NAN,
+        particle_steps_per_s: f64::NAN,
+        stages: Vec::new(),
+        skipped: None,
+    };
+    let mut g = match GpuSimulation::upload(gpu, &sim, None, &Default::default()) {
+        Ok(g) => g,
+        Err(e @ (Error::Run(_) | Error::Device(_))) => {
+            row.skipped = Some(e.to_string());
+            return Ok(row);
+        }
+        Err(e) => return Err(e),
+    };
+    drop(sim);
+    g.advance(gpu, steps)?;
+    gpu.wait()?;
+    let start = Instant::now();
+    g.advance(gpu, steps)?;
+    gpu.wait()?;
+    row.seconds = start.elapsed().as_secs_f64();
+    row.particle_steps_per_s = (n as u64 * steps) as f64 / row.seconds;
+    if stages {
+        if let Some(s) = g.profile(gpu, 20)? {
+            row.stages = s.into_iter().map(|(k, t)| (k.to_string(), t)).collect();
+        }
+    }
+    Ok(row)
+}
+
+/// One row of the table.
+pub fn line(r: &BenchRow) -> String {
+    if let Some(why) = &r.skipped {
+        return format!(
+            "{} | {:?} | {} | — | — | — | skipped: {why} |",
+            r.engine, r.order, r.particles
+        );
+    }
+    let total: f64 = r.stages.iter().map(|s| s.1).sum();
+    let stages: Vec<String> = r
+        .stages
+        .iter()
+        .map(|(k, t)| format!("{k} {:.0}%", 100.0 * t / total))
+        .collect();
+    format!(
+        "{} | {:?} | {} | {:.1} | {} | {:.3} | {:.3e} | {}",
+        r.engine,
+        r.order,
+        r.particles,
+        r.entries_per_particle,
+        r.steps,
+        r.seconds,
+        r.particle_steps_per_s,
+        stages.join(", ")
+    )
+}
+
+/// The ladder as a table (one line a row).
+pub fn table(rows: &[BenchRow]) -> String {
+    let mut out = String::from(
+        "engine | order | particles | entries/particle | steps | seconds | particle-steps/s | stages\n",
+    );
+    for r in rows {
+        out += &line(r);
+        out.push('\n');
+    }
+    out
+}
+
+/// Writes `bench.json`, `bench.csv` and `bench.svg` (log₁₀ particle-steps/s against log₁₀
+/// particles, one line an engine) into `dir`.
+pub fn write_outputs(dir: &Path, rows: &[BenchRow]) -> Result<()> {
+    use crate::io::svg::Plot;
+    use crate::io::{write_atomic, write_json};
+    std::fs::create_dir_all(dir).map_err(|e| Error::io("creating", dir, e))?;
+    write_json(&dir.join("bench.json"), &rows)?;
+    let mut csv =
+        String::from("engine,particles,entries_per_particle,steps,seconds,particle_steps_per_s\n");
+    for r in rows {
+        csv += &format!(
+            "{},{},{},{},{},{}\n",
+            r.engine.replace(',', ";"),
+            r.particles,
+            r.entries_per_particle,
+            r.steps,
+            r.seconds,
+            r.particle_steps_per_s
+        );
+    }
+    write_atomic(&dir.join("bench.csv"), csv.as_bytes())?;
+    let mut plot = Plot::new(
+        "Engine throughput (dense lattice tablet)",
+        "log₁₀ particles",
+        "log₁₀ particle-steps per second",
+    );
+    let mut engines: Vec<(&str, Order)> =
+        rows.iter().map(|r| (r.engine.as_str(), r.order)).collect();
+    engines.sort_unstable_by_key(|e| (e.0, e.1 as u8));
+    engines.dedup();
+    for (e, order) in engines {
+        let points: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| r.engine == e && r.order == order && r.particle_steps_per_s.is_finite())
+            .map(|r| ((r.particles as f64).log10(), r.particle_steps_per_s.log10()))
+            .collect();
+        if !points.is_empty() {
+            plot = plot.line_with_markers(format!("{e}, {order:?} order"), points);
+        }
+    }
+    plot.write(&dir.join("bench.svg"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    #[test]
+    fn the_lattice_tablet_is_dense_touching_and_of_the_asked_size() {
+        let setup = Config::quickstart().validate().unwrap();
+        for n in [1, 50, 2_000] {
+            let mut sim = lattice_tablet(&setup, n, Order::Shuffled).unwrap();
+            assert_eq!(sim.particles.len(), n);
+            if n < 2_000 {
+                continue;
+            }
+            // 12 lattice neighbours inside, fewer at the surface; the radius spread (±5%)
+            // leaves some apart: 8.6 loaded contacts a sphere at this size, about the
+            // compacted quick-start tablet's.
+            let entries = sim.neighbours.entries.len() as f64 / n as f64;
+            sim.step();
+            let d = sim.diagnostics();
+            assert!((9.0..=14.0).contains(&entries), "{entries}");
+            assert!(d.coordination > 8.0, "{}", d.coordination);
+            // The walls touch the outer spheres: both punches and the die carry force.
+            for w in 0..3 {
+                assert!(sim.wall_totals.contacts[w] > 0, "wall {w}");
+            }
+        }
+        assert!(lattice_tablet(&setup, 0, Order::Shuffled).is_err());
+        // Seeded: the same setup gives the same order.
+        let a = lattice_tablet(&setup, 500, Order::Shuffled).unwrap();
+        let b = lattice_tablet(&setup, 500, Order::Shuffled).unwrap();
+        let c = lattice_tablet(&setup, 500, Order::Lattice).unwrap();
+        assert_ne!(a.particles.pos, c.particles.pos);
+        let sorted = |p: &[glam::DVec3]| {
+            let mut v: Vec<[u64; 3]> = p
+                .iter()
+                .map(|q| [q.x.to_bits(), q.y.to_bits(), q.z.to_bits()])
+                .collect();
+            v.sort_unstable();
+            v
+        };
+        assert_eq!(sorted(&a.particles.pos), sorted(&c.particles.pos));
+        assert_eq!(a.particles.pos, b.particles.pos);
+    }
+
+    #[test]
+    fn a_cpu_row_counts_particle_steps() {
+        let setup = Config::quickstart().validate().unwrap();
+        let row = bench_cpu(&setup, 300, 5, Order::Shuffled).unwrap();
+        assert_eq!(row.steps, 5);
+        assert!(row.seconds > 0.0);
+        let want = 300.0 * 5.0 / row.seconds;
+        assert!((row.particle_steps_per_s / want - 1.0).abs() < 1e-12);
+        assert!(table(&[row]).contains("cpu | Shuffled | 300 |"));
+        assert_eq!(steps_for(1_000, 1e6), 1000);
+        assert_eq!(steps_for(1_000_000, 1e6), 3);
+        assert_eq!(steps_for(100_000, 1e6), 10);
+    }
+}
