@@ -238,12 +238,7 @@ fn a_list_that_outgrows_its_buffers_mid_run_grows_without_changing_the_run() {
         "",
     ));
     let (packing, _) = generate_packing(&s, &Device::Cpu, false).unwrap();
-    let top = packing
-        .pos
-        .iter()
-        .zip(&packing.radius)
-        .map(|(p, r)| p.z + r)
-        .fold(0.0, f64::max);
+    let top = packing.top_m();
     let mut walls = tabletdem::engine::state::die_walls(s.config.die.radius_m, top);
     walls[1].enabled = true;
     let r_min = packing.radius.iter().copied().fold(f64::INFINITY, f64::min);

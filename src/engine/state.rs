@@ -46,6 +46,15 @@ impl Particles {
         self.pos.is_empty()
     }
 
+    /// Highest sphere top, max(z + r) (m; 0 for none).
+    pub fn top_m(&self) -> f64 {
+        self.pos
+            .iter()
+            .zip(&self.radius)
+            .map(|(p, r)| p.z + r)
+            .fold(0.0, f64::max)
+    }
+
     /// Frees every array's spare capacity.
     pub fn shrink_to_fit(&mut self) {
         self.id.shrink_to_fit();

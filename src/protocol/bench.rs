@@ -92,12 +92,7 @@ pub fn lattice_tablet(setup: &Setup, n: usize, order: Order) -> Result<Simulatio
         let ri = r * (1.0 + LATTICE_RADIUS_SPREAD * (2.0 * rng.random::<f64>() - 1.0));
         particles.push(p, ri, 0, m.density_kg_per_m3);
     }
-    let top = particles
-        .pos
-        .iter()
-        .zip(&particles.radius)
-        .map(|(p, r)| p.z + r)
-        .fold(0.0, f64::max);
+    let top = particles.top_m();
     let outer = particles
         .pos
         .iter()

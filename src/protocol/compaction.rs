@@ -340,12 +340,7 @@ impl<'s> Protocol<'s> {
         let area = PI * die_r * die_r;
         let dt = cfg.numerics.dt_s;
         let r_min = packing.radius.iter().copied().fold(f64::INFINITY, f64::min);
-        let top = packing
-            .pos
-            .iter()
-            .zip(&packing.radius)
-            .map(|(p, r)| p.z + r)
-            .fold(0.0, f64::max);
+        let top = packing.top_m();
         // The planned stroke ends below the height of the sphere volume spread over the
         // die (overlaps let the punch pass it); the force control turns the punch before
         // the end.

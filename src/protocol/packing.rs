@@ -165,12 +165,7 @@ pub fn generate_packing(
     let layers = (fill_estimate / d_med).max(1.0);
     let gravity = pk.weight_overlap_fraction * r_min * k1_min / (layers * m_med);
     let drag = gravity / terminal;
-    let column_top = particles
-        .pos
-        .iter()
-        .zip(&particles.radius)
-        .map(|(p, r)| p.z + r)
-        .fold(0.0, f64::max);
+    let column_top = particles.top_m();
     // The top spheres fall from the column top to about the fill height at ≤ the terminal
     // speed; rest is not checked before half that time.
     let fall_time = 0.5 * (column_top - fill_estimate).max(0.0) / terminal;
@@ -244,12 +239,7 @@ pub fn measure_packing(particles: &Particles, die_radius_m: f64) -> PackingRepor
         0.0,
     )
     .unwrap_or(0.0);
-    let top = particles
-        .pos
-        .iter()
-        .zip(&particles.radius)
-        .map(|(p, r)| p.z + r)
-        .fold(0.0, f64::max);
+    let top = particles.top_m();
     let area = std::f64::consts::PI * die_radius_m * die_radius_m;
     let bulk = Region::Cylinder {
         center_xy: DVec2::ZERO,
