@@ -45,7 +45,7 @@ else
 fi
 
 echo "== throughput ladder (dense lattice tablet)"
-timeout 240 "$BIN" bench --engines both --stages --budget 1e8 --order shuffled,lattice \
+timeout 240 "$BIN" bench --engines both --stages --budget 1e8 --order shuffled,spatial,lattice \
     --particles 10000,100000,300000,1000000,3000000 --output "$OUT/bench"
 
 echo "== full-size compaction, 150 s of it (PH101 eps0 = 15%, article's speed and dt)"

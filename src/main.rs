@@ -155,7 +155,7 @@ enum Command {
     /// List the GPU adapters wgpu can see, best first, with their limits.
     Devices,
     /// Engine throughput (particle-steps per second) against the particle count, on a
-    /// dense lattice tablet (12 loaded contacts a sphere, shuffled order): the CPU engine
+    /// dense lattice tablet (12 loaded contacts a sphere, shuffled order by default): the CPU engine
     /// and the best GPU adapter, with each GPU stage's time per step (`--stages`, timestamp
     /// queries). Writes bench.json, bench.csv and bench.svg with --output.
     Bench {
@@ -175,8 +175,9 @@ enum Command {
         /// Per-stage GPU times from timestamp queries (when the adapter has them).
         #[arg(long)]
         stages: bool,
-        /// Particle orders in memory, comma-separated: shuffled (as a packing's) and/or
-        /// lattice (neighbours at nearby indices, as a spatial reordering would give).
+        /// Particle orders in memory, comma-separated: shuffled (random, as insertion makes
+        /// them), spatial (Z order of cells, as the packing stage stores them) and/or
+        /// lattice (layer by layer).
         #[arg(long, value_enum, value_delimiter = ',', default_values_t = vec![Order::Shuffled])]
         order: Vec<Order>,
         /// Directory for bench.json, bench.csv and bench.svg.

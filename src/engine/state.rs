@@ -84,6 +84,35 @@ impl Particles {
         self.wetted.push(false);
     }
 
+    /// These particles in `order` (`order[k]` is the index of the k-th particle of the
+    /// result), ids renumbered so that the id is again the index. For a state no contact
+    /// list refers to yet: a packing before its simulation is made.
+    pub fn permuted(&self, order: &[usize]) -> Particles {
+        let pick = |k: usize| order[k];
+        let n = order.len();
+        Particles {
+            id: (0..n as u32).collect(),
+            pos: (0..n).map(|k| self.pos[pick(k)]).collect(),
+            vel: (0..n).map(|k| self.vel[pick(k)]).collect(),
+            omega: (0..n).map(|k| self.omega[pick(k)]).collect(),
+            radius: (0..n).map(|k| self.radius[pick(k)]).collect(),
+            radius_dry: (0..n).map(|k| self.radius_dry[pick(k)]).collect(),
+            mass: (0..n).map(|k| self.mass[pick(k)]).collect(),
+            inertia: (0..n).map(|k| self.inertia[pick(k)]).collect(),
+            material: (0..n).map(|k| self.material[pick(k)]).collect(),
+            wetted: (0..n).map(|k| self.wetted[pick(k)]).collect(),
+        }
+    }
+
+    /// These particles in spatial order ([`spatial_order`] over cells of twice the largest
+    /// radius), ids renumbered: spheres that touch sit at nearby indices, so a step's
+    /// gathers over the neighbour list hit the caches (2.6–2.9× faster on the CPU engine
+    /// beyond 10⁵ particles, docs/performance.md).
+    pub fn in_spatial_order(&self) -> Particles {
+        let r_max = self.radius.iter().copied().fold(0.0, f64::max);
+        self.permuted(&spatial_order(&self.pos, 2.0 * r_max))
+    }
+
     /// Total sphere volume, overlaps not removed (m³).
     pub fn sphere_volume_m3(&self) -> f64 {
         self.radius
@@ -91,6 +120,52 @@ impl Particles {
             .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
             .sum()
     }
+}
+
+/// Bits of each axis's cell coordinate in a Morton code (3 × 21 = 63 bits).
+const MORTON_BITS: u32 = 21;
+
+/// The low [`MORTON_BITS`] bits of `v` spread out to every third bit.
+fn spread_bits(v: u64) -> u64 {
+    let mut x = v & ((1 << MORTON_BITS) - 1);
+    x = (x | (x << 32)) & 0x001f_0000_0000_ffff;
+    x = (x | (x << 16)) & 0x001f_0000_ff00_00ff;
+    x = (x | (x << 8)) & 0x100f_00f0_0f00_f00f;
+    x = (x | (x << 4)) & 0x10c3_0c30_c30c_30c3;
+    x = (x | (x << 2)) & 0x1249_2492_4924_9249;
+    x
+}
+
+/// Morton (Z-order) code of integer cell coordinates: the bits of x, y and z interleaved.
+pub fn morton_code(c: [u64; 3]) -> u64 {
+    spread_bits(c[0]) | (spread_bits(c[1]) << 1) | (spread_bits(c[2]) << 2)
+}
+
+/// A spatial order of `pos`: the indices sorted by the Morton code of their cell (cubes
+/// of `cell_m` from the lowest corner; coordinates beyond 2²¹ cells clamped), by index
+/// within a cell. A Z-order curve keeps cells that are near in all three directions near
+/// in the order, where sorting by a row-major cell index keeps only x-neighbours near.
+pub fn spatial_order(pos: &[DVec3], cell_m: f64) -> Vec<usize> {
+    let lo = pos
+        .iter()
+        .fold(DVec3::splat(f64::INFINITY), |lo, p| lo.min(*p));
+    let max = ((1u64 << MORTON_BITS) - 1) as f64;
+    let cell = if cell_m > 0.0 { cell_m } else { 1.0 };
+    let code = |p: DVec3| {
+        let c = ((p - lo) / cell).floor();
+        let axis = |v: f64| {
+            if v.is_finite() {
+                v.clamp(0.0, max) as u64
+            } else {
+                0
+            }
+        };
+        morton_code([axis(c.x), axis(c.y), axis(c.z)])
+    };
+    let codes: Vec<u64> = pos.iter().map(|&p| code(p)).collect();
+    let mut order: Vec<usize> = (0..pos.len()).collect();
+    order.sort_by_key(|&i| (codes[i], i));
+    order
 }
 
 /// Shape of an analytic wall.
@@ -234,4 +309,103 @@ pub struct SimParams {
     pub contact_point: ContactPoint,
     /// Verlet skin (m).
     pub skin_m: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The Morton code bit by bit: bit b of axis a goes to bit 3b + a.
+    fn morton_by_bits(c: [u64; 3]) -> u64 {
+        let mut code = 0;
+        for b in 0..MORTON_BITS {
+            for (a, v) in c.iter().enumerate() {
+                code |= ((v >> b) & 1) << (3 * b + a as u32);
+            }
+        }
+        code
+    }
+
+    #[test]
+    fn morton_code_interleaves_the_axes_bits() {
+        assert_eq!(morton_code([1, 0, 0]), 1);
+        assert_eq!(morton_code([0, 1, 0]), 2);
+        assert_eq!(morton_code([0, 0, 1]), 4);
+        assert_eq!(morton_code([3, 3, 3]), 63);
+        assert_eq!(morton_code([1 << 20, 0, 0]), 1 << 60);
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..1000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let c = [x & 0x1f_ffff, (x >> 21) & 0x1f_ffff, (x >> 42) & 0x1f_ffff];
+            assert_eq!(morton_code(c), morton_by_bits(c), "{c:?}");
+        }
+    }
+
+    #[test]
+    fn permuted_particles_carry_every_field_and_are_renumbered() {
+        let mut p = Particles::default();
+        for k in 0..4 {
+            p.push(DVec3::splat(k as f64), 1.0 + k as f64, k, 100.0);
+        }
+        p.wetted[2] = true;
+        p.vel[3] = DVec3::X;
+        let q = p.permuted(&[3, 2, 0, 1]);
+        assert_eq!(q.id, vec![0, 1, 2, 3]);
+        assert_eq!(q.material, vec![3, 2, 0, 1]);
+        assert_eq!(q.radius, vec![4.0, 3.0, 1.0, 2.0]);
+        assert_eq!(q.wetted, vec![false, true, false, false]);
+        assert_eq!(q.vel[0], DVec3::X);
+        assert_eq!(q.mass[0], p.mass[3]);
+        assert_eq!(q.pos[1], p.pos[2]);
+    }
+
+    #[test]
+    fn spatial_order_puts_touching_spheres_at_nearby_indices() {
+        // A 32³ cubic lattice of unit spheres stored in a scrambled order.
+        let side = 32usize;
+        let n = side.pow(3);
+        let mut p = Particles::default();
+        for k in 0..n {
+            // 7919 is prime to n = 2¹⁵: a permutation of the lattice sites.
+            let s = (k * 7919) % n;
+            let c = DVec3::new(
+                (s % side) as f64,
+                ((s / side) % side) as f64,
+                (s / side.pow(2)) as f64,
+            );
+            p.push(2.0 * c, 1.0, 0, 1.0);
+        }
+        let q = p.in_spatial_order();
+        let mut seen = vec![false; n];
+        for k in 0..n {
+            let i = p.pos.iter().position(|x| *x == q.pos[k]).unwrap();
+            assert!(!seen[i]);
+            seen[i] = true;
+        }
+        // Mean index distance of lattice neighbours (spacing 2): about n/3 scrambled; in
+        // Z order most neighbours share a block of 8, 64, … cells.
+        let gap = |ps: &Particles| {
+            let index: std::collections::HashMap<[i64; 3], usize> = ps
+                .pos
+                .iter()
+                .enumerate()
+                .map(|(i, x)| ([x.x as i64, x.y as i64, x.z as i64], i))
+                .collect();
+            let (mut sum, mut count) = (0.0, 0.0);
+            for (c, &i) in &index {
+                for d in [[2, 0, 0], [0, 2, 0], [0, 0, 2]] {
+                    if let Some(&j) = index.get(&[c[0] + d[0], c[1] + d[1], c[2] + d[2]]) {
+                        sum += (i as f64 - j as f64).abs();
+                        count += 1.0;
+                    }
+                }
+            }
+            sum / count
+        };
+        let (before, after) = (gap(&p), gap(&q));
+        assert!(before > 0.2 * n as f64, "scrambled gap {before}");
+        assert!(after < 0.02 * n as f64, "spatial-order gap {after} of {n}");
+    }
 }

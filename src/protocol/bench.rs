@@ -7,8 +7,8 @@
 //! compaction (hours at that size on a CPU). Its list is as long as a compacted tablet's
 //! (10–12 entries a sphere, against the 13.4 of the 10,000-sphere PH101 tablet at 100 MPa)
 //! and most of it is loaded contacts, so a step costs what a compaction step costs; its
-//! particles are stored in a shuffled order, as a packing's insertion order is not
-//! spatial either.
+//! particles are stored shuffled (a random order, as insertion makes it), in the spatial
+//! order the packing stage stores, or layer by layer.
 
 use std::f64::consts::PI;
 use std::path::Path;
@@ -34,9 +34,7 @@ pub const LATTICE_RADIUS_SPREAD: f64 = 0.05;
 /// A dense tablet of `n` spheres of the setup's first material (radius D50/2, ±5%) on a
 /// face-centred cubic lattice whose neighbours overlap by [`LATTICE_OVERLAP`] of a diameter,
 /// in a die as tall as its radius between the two punches, every wall touching the outer
-/// spheres; the particle order shuffled with the setup's seed (or, with `order` =
-/// [`Order::Lattice`], layer by layer: neighbours at nearby indices, what a spatial
-/// reordering would give). Step parameters are the setup's (dt, mass scaling, damping,
+/// spheres; the particles in `order` ([`Order`]; shuffled with the setup's seed). Step parameters are the setup's (dt, mass scaling, damping,
 /// skin).
 pub fn lattice_tablet(setup: &Setup, n: usize, order: Order) -> Result<Simulation> {
     if n == 0 {
@@ -84,13 +82,16 @@ pub fn lattice_tablet(setup: &Setup, n: usize, order: Order) -> Result<Simulatio
     }
     sites.truncate(n);
     let mut rng = ChaCha8Rng::seed_from_u64(setup.config.numerics.seed);
-    if order == Order::Shuffled {
+    if order != Order::Lattice {
         sites.shuffle(&mut rng);
     }
     let mut particles = Particles::default();
     for p in sites {
         let ri = r * (1.0 + LATTICE_RADIUS_SPREAD * (2.0 * rng.random::<f64>() - 1.0));
         particles.push(p, ri, 0, m.density_kg_per_m3);
+    }
+    if order == Order::Spatial {
+        particles = particles.in_spatial_order();
     }
     let top = particles.top_m();
     let outer = particles
@@ -121,9 +122,12 @@ pub fn lattice_tablet(setup: &Setup, n: usize, order: Order) -> Result<Simulatio
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Order {
-    /// Random, as a packing's insertion order is (the engines do not reorder).
+    /// Random: a packing's insertion order, or a packing file's order when it is random.
     Shuffled,
-    /// Lattice order, layer by layer: what sorting the particles by cell would give.
+    /// Shuffled, then [`Particles::in_spatial_order`] (Z order of cells): what the packing
+    /// stage stores.
+    Spatial,
+    /// Lattice order, layer by layer (row-major: x, then y, then z).
     Lattice,
 }
 
@@ -353,6 +357,26 @@ mod tests {
         };
         assert_eq!(sorted(&a.particles.pos), sorted(&c.particles.pos));
         assert_eq!(a.particles.pos, b.particles.pos);
+        // The spatial order holds the shuffled tablet's spheres (positions with their radii).
+        let d = lattice_tablet(&setup, 500, Order::Spatial).unwrap();
+        let spheres = |p: &Particles| {
+            let mut v: Vec<[u64; 4]> = (0..p.len())
+                .map(|i| {
+                    let q = p.pos[i];
+                    [
+                        q.x.to_bits(),
+                        q.y.to_bits(),
+                        q.z.to_bits(),
+                        p.radius[i].to_bits(),
+                    ]
+                })
+                .collect();
+            v.sort_unstable();
+            v
+        };
+        assert_eq!(spheres(&a.particles), spheres(&d.particles));
+        assert_ne!(a.particles.pos, d.particles.pos);
+        assert_eq!(d.particles.id, (0..500).collect::<Vec<u32>>());
     }
 
     #[test]

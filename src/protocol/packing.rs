@@ -128,7 +128,8 @@ pub fn insert_spheres(
     particles
 }
 
-/// Generates the loose packing of `setup` (SPEC §6). Deterministic for a given seed.
+/// Generates the loose packing of `setup` (SPEC §6), its spheres in spatial order
+/// ([`Particles::in_spatial_order`]). Deterministic for a given seed.
 pub fn generate_packing(
     setup: &Setup,
     device: &Device,
@@ -138,7 +139,11 @@ pub fn generate_packing(
     let pk = &cfg.packing;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.numerics.seed);
     let spheres = draw_spheres(setup, &mut rng);
-    let particles = insert_spheres(&spheres, setup, pk.insertion_solid_fraction, &mut rng);
+    // Stored in spatial order (ids renumbered) before settling and again after it: the
+    // insertion order is random, and touching spheres at distant indices cost a cache miss
+    // per contact (docs/performance.md).
+    let particles =
+        insert_spheres(&spheres, setup, pk.insertion_solid_fraction, &mut rng).in_spatial_order();
     let die_r = cfg.die.radius_m;
 
     // Settling parameters (docs/packing.md).
@@ -212,7 +217,7 @@ pub fn generate_packing(
     }
     progress.finish();
     let sim = engine.into_simulation()?;
-    let mut particles = sim.particles;
+    let mut particles = sim.particles.in_spatial_order();
     for v in particles.vel.iter_mut().chain(particles.omega.iter_mut()) {
         *v = DVec3::ZERO;
     }
