@@ -34,20 +34,40 @@ pub const LATTICE_RADIUS_SPREAD: f64 = 0.05;
 /// A dense tablet of `n` spheres of the setup's first material (radius D50/2, ±5%) on a
 /// face-centred cubic lattice whose neighbours overlap by [`LATTICE_OVERLAP`] of a diameter,
 /// in a die as tall as its radius between the two punches, every wall touching the outer
-/// spheres; the particles in `order` ([`Order`]; shuffled with the setup's seed). Step parameters are the setup's (dt, mass scaling, damping,
-/// skin).
+/// spheres; the particles in `order` ([`Order`]; shuffled with the setup's seed). Step
+/// parameters are the setup's (dt, mass scaling, damping, skin).
 pub fn lattice_tablet(setup: &Setup, n: usize, order: Order) -> Result<Simulation> {
+    lattice_tablet_shaped(setup, n, order, 1.0)
+}
+
+/// [`lattice_tablet`] with the tablet's height `height_over_radius` times its radius
+/// (about: the height is whole layers), e.g. 0.4 for a 10 mm × 2 mm tablet's shape.
+pub fn lattice_tablet_shaped(
+    setup: &Setup,
+    n: usize,
+    order: Order,
+    height_over_radius: f64,
+) -> Result<Simulation> {
     if n == 0 {
         return Err(Error::invalid("--particles", 0, "at least 1 particle"));
+    }
+    if !(height_over_radius.is_finite() && height_over_radius > 0.0) {
+        return Err(Error::invalid(
+            "height_over_radius",
+            height_over_radius,
+            "a positive number",
+        ));
     }
     let m = &setup.materials[0];
     let r = 0.5 * m.d50_m;
     let d_nn = 2.0 * r * (1.0 - LATTICE_OVERLAP);
     let a = d_nn * std::f64::consts::SQRT_2;
-    // 4 spheres per cube a³; a cylinder of height = radius holds n: π R³ · 4/a³ = n, with a
-    // margin for the spheres the boundary cuts away.
-    let radius = (1.2 * n as f64 * a.powi(3) / (4.0 * PI)).cbrt() + a;
+    // 4 spheres per cube a³: centres within a cylinder of radius R and height h·R hold n
+    // for π h R³ · 4/a³ = n; the die is a sphere radius wider.
+    let h = height_over_radius;
+    let radius = (n as f64 * a.powi(3) / (4.0 * PI * h)).cbrt() + r;
     let cells = (radius / a).ceil() as i64 + 1;
+    let layers = 2 * ((h * radius / a).ceil() as i64 + 1);
     let basis = [
         DVec3::ZERO,
         DVec3::new(0.5, 0.5, 0.0),
@@ -55,7 +75,7 @@ pub fn lattice_tablet(setup: &Setup, n: usize, order: Order) -> Result<Simulatio
         DVec3::new(0.0, 0.5, 0.5),
     ];
     let mut sites = Vec::new();
-    for k in 0..2 * cells {
+    for k in 0..layers {
         for j in -cells..=cells {
             for i in -cells..=cells {
                 for b in basis {
@@ -318,6 +338,22 @@ pub fn write_outputs(dir: &Path, rows: &[BenchRow]) -> Result<()> {
 mod tests {
     use super::*;
     use crate::config::Config;
+
+    #[test]
+    fn a_shaped_lattice_tablet_has_the_asked_height_over_radius() {
+        let setup = Config::quickstart().validate().unwrap();
+        for h in [0.4, 1.0, 2.0] {
+            let sim = lattice_tablet_shaped(&setup, 20_000, Order::Spatial, h).unwrap();
+            assert_eq!(sim.particles.len(), 20_000);
+            let radius = sim.walls[crate::engine::state::DIE_WALL].position_m;
+            let height = sim.walls[UPPER_PUNCH].position_m;
+            // Whole layers and the lattice's cut at the die wall: within 15%.
+            let got = height / radius;
+            assert!((got / h - 1.0).abs() < 0.15, "asked {h}, got {got}");
+        }
+        assert!(lattice_tablet_shaped(&setup, 10, Order::Spatial, 0.0).is_err());
+        assert!(lattice_tablet_shaped(&setup, 10, Order::Spatial, f64::NAN).is_err());
+    }
 
     #[test]
     fn the_lattice_tablet_is_dense_touching_and_of_the_asked_size() {
