@@ -948,7 +948,12 @@ pub fn fit_targets(targets: &[Target], start: (f64, f64), eval: &mut Evaluate) -
                 target_porosity: Some(t.porosity),
             }));
         }
-        let out = eval(&trials)?;
+        // A non-finite porosity (no measurable tablet) is a failed candidate, not a value:
+        // NaN residuals would read as a miss of 0 (f64::max skips NaN).
+        let out: Vec<Option<f64>> = eval(&trials)?
+            .into_iter()
+            .map(|e| e.filter(|e| e.is_finite()))
+            .collect();
         assert_eq!(out.len(), trials.len(), "one result per trial");
         let residuals: Option<Vec<f64>> = (0..m)
             .map(|j| out[j].map(|e| e - targets[j].porosity))
@@ -1244,7 +1249,7 @@ pub fn calibrate(
                 Ok(cal
                     .trials(trials, None, ProfileAxis::Time)?
                     .iter()
-                    .map(|(c, _)| c.failed.is_none().then_some(c.final_porosity))
+                    .map(|(c, _)| usable_porosity(c))
                     .collect())
             };
             let fit = fit_targets(targets, (k1_0, kp_0), &mut eval)?;
@@ -1712,6 +1717,30 @@ mod tests {
             e.to_string().contains("start from other [contact] values"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_tablet_with_no_measurable_porosity_is_a_failed_candidate_not_a_fit() {
+        let targets = targets_of(&[50.0, 150.0]);
+        // Every start tablet falls apart (porosity NaN): refused, not "converged".
+        let mut apart = |trials: &[Trial]| -> Result<Vec<Option<f64>>> {
+            Ok(trials.iter().map(|_| Some(f64::NAN)).collect())
+        };
+        let e = fit_targets(&targets, (10_000.0, 140_000.0), &mut apart).unwrap_err();
+        assert!(e.to_string().contains("fails at a target"), "{e}");
+        // A NaN in a later round is passed over like a failed compaction.
+        let mut calls = 0;
+        let mut eval = |trials: &[Trial]| -> Result<Vec<Option<f64>>> {
+            calls += 1;
+            let mut out = exact(trials);
+            if calls == 2 {
+                out[0] = Some(f64::NAN);
+            }
+            Ok(out)
+        };
+        let fit = fit_targets(&targets, (10_000.0, 140_000.0), &mut eval).unwrap();
+        assert!(fit.converged, "{}", fit.note);
+        assert!(fit.porosities.iter().all(|e| e.is_finite()));
     }
 
     /// Runs `bracket_factor` on a model of the final porosity against the factor s
