@@ -149,6 +149,15 @@ pub fn gpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> Memor
 const GIB: f64 = (1u64 << 30) as f64;
 const MIB: f64 = (1u64 << 20) as f64;
 
+/// Bytes of the GPU neighbour list the estimate assumes for `n_particles`
+/// ([`NEIGHBOURS_PER_PARTICLE`] `GpuEntry`s a particle): it must fit the adapter's largest
+/// storage binding (the engine grows its list buffer up to that limit, not past it).
+pub fn gpu_list_bytes(n_particles: u64) -> u64 {
+    n_particles
+        .saturating_mul(NEIGHBOURS_PER_PARTICLE)
+        .saturating_mul(bytes::<GpuEntry>())
+}
+
 /// What a GPU offers the estimate: its name and its largest storage binding (bytes).
 #[derive(Debug, Clone, Copy)]
 pub struct GpuLimits<'a> {
@@ -158,8 +167,9 @@ pub struct GpuLimits<'a> {
 
 /// The estimate of a run of `n_particles` in words, as `run` prints it before allocating:
 /// bytes per particle and per neighbour-list entry (a contact or near pair), the total
-/// against the host's available memory and, on a GPU, the largest single buffer (the list
-/// entries, as it may grow) against the adapter's largest storage binding.
+/// against the host's available memory and, on a GPU, the neighbour list (the largest
+/// buffer: [`gpu_list_bytes`], and at its usual capacity) against the adapter's largest
+/// storage binding.
 pub fn describe(n_particles: usize, host_available: Option<u64>, gpu: Option<GpuLimits>) -> String {
     let cpu = cpu_estimate(n_particles);
     let per = |e: &MemoryEstimate| e.total() as f64 / n_particles.max(1) as f64;
@@ -175,19 +185,21 @@ pub fn describe(n_particles: usize, host_available: Option<u64>, gpu: Option<Gpu
     }
     if let Some(g) = gpu {
         let e = gpu_estimate(n_particles);
-        // The entry buffer at its usual capacity (the list × the growth factor); the engine
-        // never makes it larger than the binding limit, and refuses a list that exceeds it.
-        let capacity =
-            ((NEIGHBOURS_PER_PARTICLE * n_particles as u64) as f64 * GPU_LIST_GROWTH) as u64;
-        let largest = capacity * bytes::<GpuEntry>();
+        // The list, which must fit one binding (`run` refuses it otherwise), and the entry
+        // buffer at its usual capacity (the list × the growth factor), which the engine
+        // caps at the binding limit.
+        let list = gpu_list_bytes(n_particles as u64);
+        let usual = (list as f64 * GPU_LIST_GROWTH) as u64;
         line += &format!(
-            "; {} {:.1} MiB ({:.0} B/particle, {} B/list entry), largest buffer {:.1} MiB \
-             against its {:.1} MiB storage-binding limit",
+            "; {} {:.1} MiB ({:.0} B/particle, {} B/list entry), neighbour list (the largest \
+             buffer) {:.1} MiB, {:.1} MiB with its growth room, against the {:.1} MiB \
+             storage-binding limit",
             g.name,
             e.total() as f64 / MIB,
             per(&e),
             bytes::<GpuEntry>(),
-            largest as f64 / MIB,
+            list as f64 / MIB,
+            usual as f64 / MIB,
             g.max_binding_bytes as f64 / MIB,
         );
     }
@@ -356,9 +368,11 @@ mod tests {
                 gpu as f64 / MIB,
                 gpu as f64 / 1000.0
             ),
-            // 16 · 1000 · 1.25 entries of 32 B.
+            // 16 · 1000 entries of 32 B, and × 1.25.
             format!(
-                "largest buffer {:.1} MiB against its 128.0 MiB",
+                "neighbour list (the largest buffer) {:.1} MiB, {:.1} MiB with its growth \
+                 room, against the 128.0 MiB",
+                16_000.0 * 32.0 / MIB,
                 20_000.0 * 32.0 / MIB
             ),
         ] {

@@ -151,18 +151,21 @@ pub fn named_packing(
 ///
 /// [`NEIGHBOURS_PER_PARTICLE`]: crate::engine::memory::NEIGHBOURS_PER_PARTICLE
 pub fn check_gpu_bindings(n_particles: u64, max_binding_bytes: u64) -> Result<()> {
+    const MIB: f64 = 1024.0 * 1024.0;
     let per = crate::engine::memory::NEIGHBOURS_PER_PARTICLE;
     let entry = std::mem::size_of::<crate::engine::gpu::layout::GpuEntry>() as u64;
-    let needed = n_particles.saturating_mul(per * entry);
+    let needed = crate::engine::memory::gpu_list_bytes(n_particles);
     if needed > max_binding_bytes {
         return Err(Error::invalid(
             "formulation particle count",
             n_particles,
             format!(
                 "at most about {} particles on this GPU: its largest storage binding \
-                 ({max_binding_bytes} bytes) must hold the neighbour list, about {per} \
-                 entries of {entry} bytes a particle ({needed} bytes here); use --backend cpu",
-                max_binding_bytes / (per * entry)
+                 ({:.1} MiB) must hold the neighbour list, about {per} entries of {entry} \
+                 bytes a particle ({:.1} MiB here); use --backend cpu",
+                max_binding_bytes / (per * entry),
+                max_binding_bytes as f64 / MIB,
+                needed as f64 / MIB
             ),
         ));
     }
