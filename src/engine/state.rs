@@ -88,26 +88,27 @@ impl Particles {
     /// result), ids renumbered so that the id is again the index. For a state no contact
     /// list refers to yet: a packing before its simulation is made.
     pub fn permuted(&self, order: &[usize]) -> Particles {
-        let pick = |k: usize| order[k];
-        let n = order.len();
+        fn gather<T: Copy>(v: &[T], order: &[usize]) -> Vec<T> {
+            order.iter().map(|&i| v[i]).collect()
+        }
         Particles {
-            id: (0..n as u32).collect(),
-            pos: (0..n).map(|k| self.pos[pick(k)]).collect(),
-            vel: (0..n).map(|k| self.vel[pick(k)]).collect(),
-            omega: (0..n).map(|k| self.omega[pick(k)]).collect(),
-            radius: (0..n).map(|k| self.radius[pick(k)]).collect(),
-            radius_dry: (0..n).map(|k| self.radius_dry[pick(k)]).collect(),
-            mass: (0..n).map(|k| self.mass[pick(k)]).collect(),
-            inertia: (0..n).map(|k| self.inertia[pick(k)]).collect(),
-            material: (0..n).map(|k| self.material[pick(k)]).collect(),
-            wetted: (0..n).map(|k| self.wetted[pick(k)]).collect(),
+            id: (0..order.len() as u32).collect(),
+            pos: gather(&self.pos, order),
+            vel: gather(&self.vel, order),
+            omega: gather(&self.omega, order),
+            radius: gather(&self.radius, order),
+            radius_dry: gather(&self.radius_dry, order),
+            mass: gather(&self.mass, order),
+            inertia: gather(&self.inertia, order),
+            material: gather(&self.material, order),
+            wetted: gather(&self.wetted, order),
         }
     }
 
     /// These particles in spatial order ([`spatial_order`] over cells of twice the largest
     /// radius), ids renumbered: spheres that touch sit at nearby indices, so a step's
-    /// gathers over the neighbour list hit the caches (2.6–2.9× faster on the CPU engine
-    /// beyond 10⁵ particles, docs/performance.md).
+    /// gathers over the neighbour list hit the caches (1.9–3.3× faster than a random order
+    /// on the CPU engine at 10⁵–10⁶ particles, docs/performance.md).
     pub fn in_spatial_order(&self) -> Particles {
         let r_max = self.radius.iter().copied().fold(0.0, f64::max);
         self.permuted(&spatial_order(&self.pos, 2.0 * r_max))
@@ -143,8 +144,10 @@ pub fn morton_code(c: [u64; 3]) -> u64 {
 
 /// A spatial order of `pos`: the indices sorted by the Morton code of their cell (cubes
 /// of `cell_m` from the lowest corner; coordinates beyond 2²¹ cells clamped), by index
-/// within a cell. A Z-order curve keeps cells that are near in all three directions near
-/// in the order, where sorting by a row-major cell index keeps only x-neighbours near.
+/// within a cell. A Z-order curve keeps cells that are near in all three directions within
+/// small blocks of the order; a row-major order keeps x-neighbours adjacent and y- and
+/// z-neighbours a row or a layer away (which the CPU's prefetchers handle well: 5–17%
+/// faster than Z order at 10⁵–10⁶ there; a GPU's warps gather from blocks).
 pub fn spatial_order(pos: &[DVec3], cell_m: f64) -> Vec<usize> {
     let lo = pos
         .iter()
