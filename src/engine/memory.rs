@@ -147,7 +147,8 @@ pub fn gpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> Memor
 }
 
 const GIB: f64 = (1u64 << 30) as f64;
-const MIB: f64 = (1u64 << 20) as f64;
+/// Bytes in a MiB, for messages.
+pub const MIB: f64 = (1u64 << 20) as f64;
 
 /// Bytes of the GPU neighbour list the estimate assumes for `n_particles`
 /// ([`NEIGHBOURS_PER_PARTICLE`] `GpuEntry`s a particle): it must fit the adapter's largest

@@ -151,10 +151,10 @@ pub fn named_packing(
 ///
 /// [`NEIGHBOURS_PER_PARTICLE`]: crate::engine::memory::NEIGHBOURS_PER_PARTICLE
 pub fn check_gpu_bindings(n_particles: u64, max_binding_bytes: u64) -> Result<()> {
-    const MIB: f64 = 1024.0 * 1024.0;
-    let per = crate::engine::memory::NEIGHBOURS_PER_PARTICLE;
-    let entry = std::mem::size_of::<crate::engine::gpu::layout::GpuEntry>() as u64;
-    let needed = crate::engine::memory::gpu_list_bytes(n_particles);
+    use crate::engine::memory::{gpu_list_bytes, MIB, NEIGHBOURS_PER_PARTICLE as per};
+    let per_particle = gpu_list_bytes(1);
+    let entry = per_particle / per;
+    let needed = gpu_list_bytes(n_particles);
     if needed > max_binding_bytes {
         return Err(Error::invalid(
             "formulation particle count",
@@ -163,7 +163,7 @@ pub fn check_gpu_bindings(n_particles: u64, max_binding_bytes: u64) -> Result<()
                 "at most about {} particles on this GPU: its largest storage binding \
                  ({:.1} MiB) must hold the neighbour list, about {per} entries of {entry} \
                  bytes a particle ({:.1} MiB here); use --backend cpu",
-                max_binding_bytes / (per * entry),
+                max_binding_bytes / per_particle,
                 max_binding_bytes as f64 / MIB,
                 needed as f64 / MIB
             ),
@@ -218,8 +218,8 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         ));
     }
     let device = Device::open(opts.backend)?;
+    let name = device.describe();
     if opts.progress {
-        let name = device.describe();
         let gpu = match &device {
             Device::Gpu(g) => Some(crate::engine::memory::GpuLimits {
                 name: &name,
@@ -240,7 +240,7 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         check_gpu_bindings(n, g.limits.max_storage_buffer_binding_size)?;
     }
     if opts.progress {
-        eprintln!("engine: {}", device.describe());
+        eprintln!("engine: {name}");
     }
     let (packing, packing_report) = match named {
         Some(p) => p,
