@@ -109,6 +109,8 @@ fn control() {
     set_arg(ARG_REBUILD_N, rebuild * c.groups_n);
     set_arg(ARG_SCAN_CELLS, rebuild * c.blocks_cells);
     set_arg(ARG_SCAN_ONE, rebuild);
-    set_arg(ARG_SCAN_N, rebuild * c.blocks_n);
+    set_arg(ARG_SCAN_N, rebuild * c.blocks_chunk);
     set_arg(ARG_COMMIT, rebuild * c.groups_commit);
+    set_arg(ARG_CHUNK, c.groups_chunk);
+    set_arg(ARG_REBUILD_CHUNK, rebuild * c.groups_chunk);
 }

@@ -1,4 +1,5 @@
-// Stage 3, forces: one invocation per particle gathers over its CSR row and its tablet's walls. Each
+// Stage 3, forces: one invocation per particle gathers over its CSR row and its tablet's walls,
+// dispatched once per chunk of the list (ListParams in types.wgsl) with that chunk's entries. Each
 // pair is evaluated in canonical order (smaller id as body a), so both copies of a contact
 // compute bitwise-identical forces and histories: no atomics (SPEC §11). The twin of
 // engine::cpu::forces. Needs types.wgsl, ds.wgsl, luding.wgsl, contact.wgsl.
@@ -18,6 +19,7 @@
 @group(0) @binding(12) var<storage, read_write> force: array<vec4<f32>>;
 @group(0) @binding(13) var<storage, read_write> torque: array<vec4<f32>>;
 @group(0) @binding(14) var<storage, read_write> wall_force: array<vec4<f32>>;
+@group(0) @binding(15) var<uniform> chunk: ListChunk;
 
 fn body(k: u32) -> Body {
     return Body(pos_hi[k].w, vel[k].xyz, omega[k].xyz);
@@ -25,15 +27,17 @@ fn body(k: u32) -> Body {
 
 @compute @workgroup_size(64)
 fn forces(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= params.n_particles) {
+    let l = gid.x;
+    if (l >= chunk.count) {
         return;
     }
+    let i = chunk.first + l;
+    let s = chunk.slot + l;
     ds_one = params.one;
     let id_i = info[i].x;
     var f = vec3<f32>(0.0, 0.0, params.gravity_z * vel[i].w);
     var t = vec3<f32>(0.0);
-    for (var k = offsets[i]; k < offsets[i + 1u]; k = k + 1u) {
+    for (var k = offsets[s]; k < offsets[s + 1u]; k = k + 1u) {
         var e = entries[k];
         let j = e.partner;
         let i_is_a = id_i < info[j].x;

@@ -5,8 +5,11 @@
 // host grows them: nothing is dropped), `neighbours_fill` writes each list sorted by partner
 // id and carries every history over from the previous list by binary search on the partner,
 // and `neighbours_commit` makes the new list current and records the reference positions
-// of the displacement criterion. Particle ids equal indices on the device. The twin of
-// engine::cpu::neighbours. Needs types.wgsl, cells.wgsl.
+// of the displacement criterion. The list is split by particle into chunks (ListParams in
+// types.wgsl): count, fill and commit run once per chunk with that chunk's entry buffers
+// bound and `chunk` saying which particles they are; the check covers every chunk. Particle
+// ids equal indices on the device. The twin of engine::cpu::neighbours. Needs types.wgsl,
+// cells.wgsl.
 
 @group(0) @binding(0) var<uniform> params: StepParams;
 @group(0) @binding(1) var<uniform> grid: Grid;
@@ -24,6 +27,7 @@
 @group(0) @binding(13) var<storage, read_write> ref_hi: array<vec4<f32>>;
 @group(0) @binding(14) var<storage, read_write> ref_lo: array<vec4<f32>>;
 @group(0) @binding(15) var<storage, read> info: array<vec2<u32>>;     // id, material
+@group(0) @binding(16) var<uniform> chunk: ListChunk;
 
 // Inserts partner j into the sorted list of `count` partners at `base`.
 fn insert_sorted(base: u32, count: u32, j: u32) {
@@ -78,10 +82,10 @@ fn gather(i: u32, fill: bool, base: u32) -> u32 {
     return count;
 }
 
-// Index of partner j in particle i's previous list, or -1.
-fn previous_entry(i: u32, j: u32) -> i32 {
-    var lo = offsets[i];
-    var hi = offsets[i + 1u];
+// Index of partner j in the previous list of the particle at offset slot s, or -1.
+fn previous_entry(s: u32, j: u32) -> i32 {
+    var lo = offsets[s];
+    var hi = offsets[s + 1u];
     while (lo < hi) {
         let mid = (lo + hi) / 2u;
         let p = entries[mid].partner;
@@ -99,11 +103,11 @@ fn previous_entry(i: u32, j: u32) -> i32 {
 
 @compute @workgroup_size(64)
 fn neighbours_count(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= params.n_particles) {
+    let l = gid.x;
+    if (l >= chunk.count) {
         return;
     }
-    new_offsets[i] = gather(i, false, 0u);
+    new_offsets[chunk.slot + l] = gather(chunk.first + l, false, 0u);
 }
 
 @compute @workgroup_size(1)
@@ -111,11 +115,16 @@ fn neighbours_check() {
     if (ctrl.halted != 0u || ctrl.rebuild == 0u) {
         return;
     }
-    let total = new_offsets[params.n_particles];
-    if (total > list.capacity) {
+    // The longest chunk list decides (every chunk's buffers hold `capacity` entries).
+    var longest = 0u;
+    for (var c = 0u; c < list.chunks; c = c + 1u) {
+        let count = min(list.chunk_len, params.n_particles - c * list.chunk_len);
+        longest = max(longest, new_offsets[c * (list.chunk_len + 1u) + count]);
+    }
+    if (longest > list.capacity) {
         ctrl.event = 4u;
         ctrl.halted = 1u;
-        ctrl.needed = total;
+        ctrl.needed = longest;
         for (var k = 0u; k < 3u * ARG_SLOTS; k = k + 1u) {
             args[k] = 0u;
         }
@@ -124,15 +133,16 @@ fn neighbours_check() {
 
 @compute @workgroup_size(64)
 fn neighbours_fill(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= params.n_particles) {
+    let l = gid.x;
+    if (l >= chunk.count) {
         return;
     }
-    let base = new_offsets[i];
-    let count = gather(i, true, base);
+    let s = chunk.slot + l;
+    let base = new_offsets[s];
+    let count = gather(chunk.first + l, true, base);
     for (var k = base; k < base + count; k = k + 1u) {
         let j = new_entries[k].partner;
-        let old = previous_entry(i, j);
+        let old = previous_entry(s, j);
         var e = Entry(j, 0u, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         if (old >= 0) {
             e = entries[u32(old)];
@@ -143,9 +153,9 @@ fn neighbours_fill(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 @compute @workgroup_size(64)
 fn neighbours_commit(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) groups: vec3<u32>) {
-    let n = params.n_particles;
-    let total = new_offsets[n];
-    if (gid.x == 0u) {
+    let n = chunk.count;
+    let total = new_offsets[chunk.slot + n];
+    if (gid.x == 0u && chunk.first == 0u) {
         ctrl.builds = ctrl.builds + 1u;
     }
     for (var k = gid.x; k < max(total, n + 1u); k = k + groups.x * 64u) {
@@ -153,11 +163,11 @@ fn neighbours_commit(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
             entries[k] = new_entries[k];
         }
         if (k <= n) {
-            offsets[k] = new_offsets[k];
+            offsets[chunk.slot + k] = new_offsets[chunk.slot + k];
         }
         if (k < n) {
-            ref_hi[k] = pos_hi[k];
-            ref_lo[k] = pos_lo[k];
+            ref_hi[chunk.first + k] = pos_hi[chunk.first + k];
+            ref_lo[chunk.first + k] = pos_lo[chunk.first + k];
         }
     }
 }

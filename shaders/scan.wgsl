@@ -1,13 +1,14 @@
 // Exclusive prefix scan of u32 counts in place, for the bin stage (cell counts → cell starts)
 // and the neighbours stage (list lengths → CSR offsets): data[0..len) becomes the exclusive
-// sums and data[len] the total. Three passes: each workgroup scans a block of 256
+// sums and data[len] the total, counted from data[base] (the neighbours stage scans each
+// chunk of the list on its own). Three passes: each workgroup scans a block of 256
 // (Hillis–Steele in workgroup memory) and writes its block sum; one workgroup scans the
 // block sums; every block then adds its base. Integer arithmetic: exact and repeatable.
 // Needs nothing else.
 
 struct ScanParams {
     len: u32,
-    _pad0: u32,
+    base: u32,
     _pad1: u32,
     _pad2: u32,
 }
@@ -37,12 +38,12 @@ fn scan_blocks(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_
     let i = wid.x * 256u + lid.x;
     var v = 0u;
     if (i < scan.len) {
-        v = data[i];
+        v = data[scan.base + i];
     }
     tile[lid.x] = v;
     scan_tile(lid.x);
     if (i < scan.len) {
-        data[i] = tile[lid.x] - v;
+        data[scan.base + i] = tile[lid.x] - v;
     }
     if (lid.x == 255u) {
         block_sums[wid.x] = tile[255];
@@ -68,7 +69,7 @@ fn scan_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
         workgroupBarrier();
     }
     if (lid.x == 0u) {
-        data[scan.len] = carry;
+        data[scan.base + scan.len] = carry;
     }
 }
 
@@ -76,6 +77,6 @@ fn scan_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
 fn scan_add(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let i = wid.x * 256u + lid.x;
     if (i < scan.len) {
-        data[i] = data[i] + block_sums[wid.x];
+        data[scan.base + i] = data[scan.base + i] + block_sums[wid.x];
     }
 }

@@ -4,7 +4,8 @@
 // fraction fw (cap heights r − dc on the contact plane of every touching pair, wall overlaps
 // for the walls) with the state before the update; `swell_apply` then scales radius × f,
 // mass × f³, inertia × f⁵ and divides the velocities by f³ and f⁵ (momentum kept). The twin
-// of engine::cpu::swell. Needs types.wgsl, ds.wgsl, luding.wgsl, contact.wgsl.
+// of engine::cpu::swell. `swell_rate` reads the list, so it runs once per chunk of it
+// (ListParams in types.wgsl) with that chunk's entries bound. Needs types.wgsl, ds.wgsl, luding.wgsl, contact.wgsl.
 
 // Mirrors engine::gpu::layout::GpuSwellParams.
 struct SwellParams {
@@ -42,6 +43,7 @@ struct SwellMaterial {
 // Dry radius and wetted flag (1.0 once wetted) of each particle.
 @group(0) @binding(10) var<storage, read_write> dry: array<vec2<f32>>;
 @group(0) @binding(11) var<storage, read_write> growth: array<f32>;
+@group(0) @binding(12) var<uniform> chunk: ListChunk;
 
 // Eq. 5: Q(r) = 1 + (ρw/ρs)·((r/r0)³ − 1).
 fn uptake(r: f32, r0: f32, m: SwellMaterial) -> f32 {
@@ -49,13 +51,14 @@ fn uptake(r: f32, r0: f32, m: SwellMaterial) -> f32 {
     return 1.0 + sp.water_density / m.density * (x * x * x - 1.0);
 }
 
-// Eq. 6–9: fw from the cap heights of the touching contacts and walls, clamped.
-fn free_fraction(i: u32) -> f32 {
+// Eq. 6–9: fw from the cap heights of the touching contacts and walls, clamped (particle i,
+// its row at offset slot s).
+fn free_fraction(i: u32, s: u32) -> f32 {
     let hi = pos_hi[i];
     let lo = pos_lo[i].xyz;
     let r = hi.w;
     var covered = 0.0;
-    for (var k = offsets[i]; k < offsets[i + 1u]; k = k + 1u) {
+    for (var k = offsets[s]; k < offsets[s + 1u]; k = k + 1u) {
         let j = entries[k].partner;
         let d = length((pos_hi[j].xyz - hi.xyz) + (pos_lo[j].xyz - lo));
         let rj = pos_hi[j].w;
@@ -78,10 +81,11 @@ fn free_fraction(i: u32) -> f32 {
 
 @compute @workgroup_size(64)
 fn swell_rate(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= sp.n_particles) {
+    let l = gid.x;
+    if (l >= chunk.count) {
         return;
     }
+    let i = chunk.first + l;
     ds_one = sp.one;
     var state = dry[i];
     if (pos_hi[i].z + pos_lo[i].z >= sp.front_z) {
@@ -96,7 +100,7 @@ fn swell_rate(@builtin(global_invocation_id) gid: vec3<u32>) {
         let q = uptake(r, r0, m);
         if (q < m.q_max) {
             // Eq. 4 and 10–11, capped at the Qmax radius.
-            let rate = free_fraction(i) * m.diffusion * (m.density / sp.water_density) / r * (m.q_max - q) / q;
+            let rate = free_fraction(i, chunk.slot + l) * m.diffusion * (m.density / sp.water_density) / r * (m.q_max - q) / q;
             let r_max = r0 * pow(1.0 + (m.q_max - 1.0) * m.density / sp.water_density, 1.0 / 3.0);
             f = max(min(1.0 + sp.interval * rate / r, r_max / r), 1.0);
         }

@@ -105,13 +105,27 @@ struct Grid {
     n_cells: u32,
 }
 
-// Parameters of the neighbours stage (mirrors engine::gpu::layout::GpuListParams).
+// Parameters of the neighbours stage (mirrors engine::gpu::layout::GpuListParams). The list
+// is split by particle into `chunks` chunks of `chunk_len` particles (the last may hold
+// fewer), each with its own entry buffers of `capacity` entries, so that no binding exceeds
+// the adapter's limit; one chunk (chunk_len = N) where the whole list fits one binding.
+// The offsets of chunk c are local to its entry buffers and take chunk_len + 1 slots from
+// slot c·(chunk_len + 1): particle i's row is offsets[s] .. offsets[s + 1] with s = i + c.
 struct ListParams {
     skin: f32,
-    // Entries the list buffers hold.
+    // Entries each chunk's list buffers hold.
     capacity: u32,
-    _pad0: u32,
-    _pad1: u32,
+    chunk_len: u32,
+    chunks: u32,
+}
+
+// The chunk a per-chunk dispatch works on (mirrors engine::gpu::layout::GpuListChunk):
+// its particles first .. first + count and the offset slot of its first particle.
+struct ListChunk {
+    first: u32,
+    count: u32,
+    slot: u32,
+    _pad: u32,
 }
 
 // Host-set parameters of the control stage (mirrors engine::gpu::layout::GpuControlParams),
@@ -135,9 +149,14 @@ struct ControlParams {
     groups_n: u32,
     groups_cells: u32,
     blocks_cells: u32,
-    blocks_n: u32,
+    // Per chunk of the list: scan blocks, commit workgroups and particle workgroups.
+    blocks_chunk: u32,
     groups_commit: u32,
     n_tablets: u32,
+    groups_chunk: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 // Device-side state of the control stage (mirrors engine::gpu::layout::GpuControl), one per
@@ -167,12 +186,14 @@ struct Control {
 
 // Indirect dispatch arguments written by the control stage for the next step, three u32
 // (x, y, z workgroups) per slot; x = 0 skips the dispatch. Halting zeroes every slot.
-const ARG_STEP: u32 = 0u;          // forces, integrate, reduce_partials: groups_n
+const ARG_STEP: u32 = 0u;          // integrate, reduce_partials: groups_n
 const ARG_ONE: u32 = 1u;           // reduce_final: n_tablets
 const ARG_CELLS: u32 = 2u;         // bin_clear: groups_cells      (rebuild steps only)
-const ARG_REBUILD_N: u32 = 3u;     // bin_count, bin_scatter, neighbours_count/fill: groups_n
+const ARG_REBUILD_N: u32 = 3u;     // bin_count, bin_scatter: groups_n
 const ARG_SCAN_CELLS: u32 = 4u;    // scan_blocks, scan_add over the cells: blocks_cells
 const ARG_SCAN_ONE: u32 = 5u;      // scan_sums: 1
-const ARG_SCAN_N: u32 = 6u;        // scan_blocks, scan_add over the list lengths: blocks_n
-const ARG_COMMIT: u32 = 7u;        // neighbours_commit: groups_commit
-const ARG_SLOTS: u32 = 8u;
+const ARG_SCAN_N: u32 = 6u;        // scan_blocks, scan_add over a chunk's list lengths: blocks_chunk
+const ARG_COMMIT: u32 = 7u;        // neighbours_commit (per chunk): groups_commit
+const ARG_CHUNK: u32 = 8u;         // forces (per chunk): groups_chunk
+const ARG_REBUILD_CHUNK: u32 = 9u; // neighbours_count/fill (per chunk): groups_chunk
+const ARG_SLOTS: u32 = 10u;

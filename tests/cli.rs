@@ -353,9 +353,9 @@ fn swell_from_an_ejected_tablet_file_swells_it_without_bursting() {
 fn a_tablet_too_big_for_the_gpu_bindings_is_refused_before_anything_is_allocated() {
     let Some(gpu) = common::gpu() else { return };
     let limit = gpu.limits.max_storage_buffer_binding_size;
-    // Twice the particles whose neighbour lists the largest binding holds.
-    let entry = std::mem::size_of::<tabletdem::engine::gpu::layout::GpuEntry>() as u64;
-    let n = 2 * limit / (tabletdem::engine::memory::NEIGHBOURS_PER_PARTICLE * entry);
+    // Twice the particles whose wall histories (the largest buffer not split) the largest
+    // binding holds.
+    let n = 2 * limit / tabletdem::engine::memory::gpu_unsplit_bytes(1);
     drop(gpu);
     let dir = tempfile::tempdir().unwrap();
     let config = GOOD

@@ -1,6 +1,7 @@
 //! The whole GPU engine against the CPU reference (SPEC §11): the bin and neighbours stages
 //! rebuild the same list with the same histories and grow it when full; a whole compaction
-//! on both backends gives the same curves; two GPU runs are bitwise identical.
+//! on both backends gives the same curves; two GPU runs are bitwise identical; a list split
+//! into chunks (small bindings) gives the same run bit for bit.
 
 mod common;
 
@@ -227,10 +228,10 @@ fn two_gpu_runs_are_bitwise_identical() {
     assert_eq!(a.sim.neighbours.entries, b.sim.neighbours.entries);
 }
 
-#[test]
-fn a_list_that_outgrows_its_buffers_mid_run_grows_without_changing_the_run() {
-    let Some(gpu) = common::gpu() else { return };
-    use tabletdem::engine::control::{ControlState, PunchControl, PunchProfile};
+/// A loose 400-sphere packing with the upper punch moving in at 0.25 m/s under the control
+/// stage (towards an unreachable target), and its punch control.
+fn loose_tablet_under_punch() -> (Simulation, tabletdem::engine::control::PunchControl) {
+    use tabletdem::engine::control::{PunchControl, PunchProfile};
     let s = common::setup(&common::fast_tablet_toml(
         r#"{ material = "PH101", count = 400 }"#,
         0.35e-3,
@@ -258,8 +259,15 @@ fn a_list_that_outgrows_its_buffers_mid_run_grows_without_changing_the_run() {
         target_pa: 1e12,
         stroke_end_m: 0.0,
     };
-    let mut start = sim.clone();
+    let mut start = sim;
     start.walls[1].velocity_m_per_s = -0.25;
+    (start, punch)
+}
+
+#[test]
+fn a_list_that_outgrows_its_buffers_mid_run_grows_without_changing_the_run() {
+    let Some(gpu) = common::gpu() else { return };
+    let (start, punch) = loose_tablet_under_punch();
     let run = |tight: bool| {
         let mut g =
             GpuSimulation::upload(&gpu, &start, Some(&punch), &ControlState::loading(0)).unwrap();
@@ -286,6 +294,103 @@ fn a_list_that_outgrows_its_buffers_mid_run_grows_without_changing_the_run() {
     );
     assert_eq!(wide.particles.vel, tight.particles.vel);
     assert_eq!(wide.neighbours.entries, tight.neighbours.entries);
+}
+
+#[test]
+fn a_list_split_into_chunks_gives_the_same_run_bit_for_bit_and_relayouts_when_full() {
+    // What an adapter with small bindings (lavapipe: 128 MiB, ≥ 262k spheres) runs: the list
+    // in chunks with their own buffers, every list stage once per chunk. A binding limit of
+    // about 100 particles' lists splits this 400-sphere tablet into four; a tight capacity
+    // makes the first denser rebuild overflow, so the list is re-laid out mid-run. Every
+    // pair is still computed by the same code on the same values, so the run must not
+    // change by a bit: compaction, then a swell update (the swell stage reads the list
+    // per chunk too) and more steps.
+    let Some(gpu) = common::gpu() else { return };
+    use tabletdem::engine::cpu::SwellStep;
+    use tabletdem::physics::swelling::SwellingMaterial;
+    let (start, punch) = loose_tablet_under_punch();
+    let n = start.particles.len();
+    let entry = std::mem::size_of::<tabletdem::engine::gpu::layout::GpuEntry>() as u64;
+    let material = SwellingMaterial {
+        solid_density_kg_per_m3: 1560.0,
+        q_max: 3.0,
+        diffusion_m2_per_s: 1e-9,
+    };
+    let run = |binding_limit: Option<u64>| {
+        let controls = [ControlState::loading(0)];
+        let sims = std::slice::from_ref(&start);
+        let mut g = match binding_limit {
+            None => GpuSimulation::upload(&gpu, &start, Some(&punch), &controls[0]).unwrap(),
+            Some(limit) => GpuSimulation::upload_batch_with_binding_limit(
+                &gpu,
+                sims,
+                &[Some(punch)],
+                &controls,
+                limit,
+            )
+            .unwrap(),
+        };
+        let uploaded = g.list_layout();
+        if binding_limit.is_some() {
+            // Tight: exactly the longest chunk list of the uploaded state.
+            let longest = uploaded.longest(&start.neighbours.offsets);
+            g.resize_list(&gpu, longest.max(uploaded.chunk_len + 1))
+                .unwrap();
+        }
+        assert_eq!(g.advance(&gpu, 1500).unwrap(), 1500);
+        let compacted = g.list_layout();
+        let mut out = start.clone();
+        g.download(&gpu, &mut out).unwrap();
+        let r_max = out.particles.radius.iter().copied().fold(0.0, f64::max);
+        g.set_max_radius(&gpu, 1.3 * r_max, out.params.skin_m, &out.particles.pos);
+        let top = out
+            .particles
+            .pos
+            .iter()
+            .map(|p| p.z)
+            .fold(f64::MIN, f64::max);
+        g.swell(
+            &gpu,
+            &SwellStep {
+                materials: &[material],
+                water_density_kg_per_m3: 1000.0,
+                front_z_m: top - 0.3e-3,
+                interval_s: 1.0,
+                contact_point: tabletdem::physics::geometry::ContactPoint::Radical,
+            },
+        )
+        .unwrap();
+        assert_eq!(g.advance(&gpu, 200).unwrap(), 200);
+        g.download(&gpu, &mut out).unwrap();
+        (out, uploaded, compacted, g.allocated_bytes())
+    };
+    let (whole, one, _, _) = run(None);
+    assert_eq!(one.chunks, 1);
+    let per_particle =
+        (start.neighbours.entries.len() as f64 * 1.25).max(12.0 * n as f64) / n as f64;
+    let limit = (100.0 * per_particle) as u64 * entry;
+    let (chunked, four, relaid, bytes) = run(Some(limit));
+    eprintln!("uploaded {four:?}, after compaction {relaid:?}, {bytes} bytes allocated");
+    assert_eq!(four.chunks, 4, "{four:?}");
+    assert!(relaid.chunks > 1, "still split: {relaid:?}");
+    assert!(
+        relaid != four && relaid.capacity as u64 * entry <= limit,
+        "re-laid out within the limit: {four:?} → {relaid:?}"
+    );
+    assert!(
+        whole.particles.radius != start.particles.radius,
+        "the swell update swelled"
+    );
+    assert_eq!(
+        whole.particles.pos, chunked.particles.pos,
+        "same run bit for bit"
+    );
+    assert_eq!(whole.particles.vel, chunked.particles.vel);
+    assert_eq!(whole.particles.radius, chunked.particles.radius);
+    assert_eq!(whole.neighbours.offsets, chunked.neighbours.offsets);
+    assert_eq!(whole.neighbours.entries, chunked.neighbours.entries);
+    assert_eq!(whole.wall_history, chunked.wall_history);
+    assert_eq!(whole.wall_totals, chunked.wall_totals);
 }
 
 /// Four tablets of one packing with their own stiffnesses and targets, for the batch

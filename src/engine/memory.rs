@@ -52,7 +52,8 @@ pub struct MemoryEstimate {
     /// The cell grid: cell starts, the sorted order and each particle's cell.
     pub cell_grid: u64,
     /// What exists only while the list is rebuilt (CPU: the per-particle lists and the new
-    /// list beside the old; GPU: a grown entries buffer beside the two current ones).
+    /// list beside the old; GPU: one grown entries buffer above the current pair, which
+    /// bounds the grown pair that replaces them).
     pub rebuild_peak: u64,
 }
 
@@ -119,7 +120,9 @@ pub fn cpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> Memor
 /// and new) of [`NEIGHBOURS_PER_PARTICLE`] × 1.25 `GpuEntry` each; three wall entries;
 /// force, torque and three wall forces (5 × vec4); the cell starts and cursor (2 × u32 on
 /// up to 4 cells per particle), cell and sorted index (2 × u32); one reduction partial per
-/// 64 particles. Growing the list allocates the new entry buffer before the old is freed.
+/// 64 particles. Growing the list reads it back and frees the old entry buffers before it
+/// makes the grown pair (1.25 × each), so the peak, 2.5 × one buffer, stays under the
+/// current pair plus one grown buffer that the estimate counts.
 /// The host keeps its own copy of the state as well: check the CPU side with
 /// [`cpu_estimate`] too.
 pub fn gpu_estimate(n_particles: usize) -> MemoryEstimate {
@@ -151,11 +154,26 @@ const GIB: f64 = (1u64 << 30) as f64;
 pub const MIB: f64 = (1u64 << 20) as f64;
 
 /// Bytes of the GPU neighbour list the estimate assumes for `n_particles`
-/// ([`NEIGHBOURS_PER_PARTICLE`] `GpuEntry`s a particle): it must fit the adapter's largest
-/// storage binding (the engine grows its list buffer up to that limit, not past it).
+/// ([`NEIGHBOURS_PER_PARTICLE`] `GpuEntry`s a particle). The engine splits it into chunks
+/// where one storage binding cannot hold it (`engine::gpu::chunks`).
 pub fn gpu_list_bytes(n_particles: u64) -> u64 {
     n_particles
         .saturating_mul(NEIGHBOURS_PER_PARTICLE)
+        .saturating_mul(bytes::<GpuEntry>())
+}
+
+/// Chunks the GPU list of `n_particles` takes at its usual capacity ([`gpu_list_bytes`]
+/// with the growth room) under a binding limit of `max_binding_bytes`.
+pub fn gpu_list_chunks(n_particles: u64, max_binding_bytes: u64) -> u64 {
+    let usual = (gpu_list_bytes(n_particles) as f64 * GPU_LIST_GROWTH) as u64;
+    usual.div_ceil(max_binding_bytes.max(1)).max(1)
+}
+
+/// Bytes of the largest GPU buffer that is not split, for `n_particles`: the particle–wall
+/// contact histories (three `GpuEntry`s a particle). It must fit one storage binding.
+pub fn gpu_unsplit_bytes(n_particles: u64) -> u64 {
+    n_particles
+        .saturating_mul(NUM_WALLS as u64)
         .saturating_mul(bytes::<GpuEntry>())
 }
 
@@ -168,9 +186,10 @@ pub struct GpuLimits<'a> {
 
 /// The estimate of a run of `n_particles` in words, as `run` prints it before allocating:
 /// bytes per particle and per neighbour-list entry (a contact or near pair), the total
-/// against the host's available memory and, on a GPU, the neighbour list (the largest
-/// buffer: [`gpu_list_bytes`], and at its usual capacity) against the adapter's largest
-/// storage binding.
+/// against the host's available memory and, on a GPU, the neighbour list
+/// ([`gpu_list_bytes`], and at its usual capacity) with the chunks it takes under the
+/// adapter's largest storage binding, and the largest buffer that is not split
+/// ([`gpu_unsplit_bytes`]) against that binding.
 pub fn describe(n_particles: usize, host_available: Option<u64>, gpu: Option<GpuLimits>) -> String {
     let cpu = cpu_estimate(n_particles);
     let per = |e: &MemoryEstimate| e.total() as f64 / n_particles.max(1) as f64;
@@ -186,22 +205,26 @@ pub fn describe(n_particles: usize, host_available: Option<u64>, gpu: Option<Gpu
     }
     if let Some(g) = gpu {
         let e = gpu_estimate(n_particles);
-        // The list, which must fit one binding (`run` refuses it otherwise), and the entry
-        // buffer at its usual capacity (the list × the growth factor), which the engine
-        // caps at the binding limit.
-        let list = gpu_list_bytes(n_particles as u64);
+        // The list and its entry buffer at its usual capacity (the list × the growth
+        // factor), split into chunks of at most one binding; the wall histories, which
+        // must fit one binding (`run` refuses the tablet otherwise).
+        let n = n_particles as u64;
+        let list = gpu_list_bytes(n);
         let usual = (list as f64 * GPU_LIST_GROWTH) as u64;
+        let chunks = gpu_list_chunks(n, g.max_binding_bytes);
         line += &format!(
-            "; {} {:.1} MiB ({:.0} B/particle, {} B/list entry), neighbour list (the largest \
-             buffer) {:.1} MiB, {:.1} MiB with its growth room, against the {:.1} MiB \
-             storage-binding limit",
+            "; {} {:.1} MiB ({:.0} B/particle, {} B/list entry), neighbour list {:.1} MiB, \
+             {:.1} MiB with its growth room, in {chunks} chunk{} under the {:.1} MiB \
+             storage-binding limit; wall histories (the largest buffer not split) {:.1} MiB",
             g.name,
             e.total() as f64 / MIB,
             per(&e),
             bytes::<GpuEntry>(),
             list as f64 / MIB,
             usual as f64 / MIB,
+            if chunks == 1 { "" } else { "s" },
             g.max_binding_bytes as f64 / MIB,
+            gpu_unsplit_bytes(n) as f64 / MIB,
         );
     }
     line
@@ -369,17 +392,36 @@ mod tests {
                 gpu as f64 / MIB,
                 gpu as f64 / 1000.0
             ),
-            // 16 · 1000 entries of 32 B, and × 1.25.
+            // 16 · 1000 entries of 32 B, and × 1.25; 3 · 1000 wall histories of 32 B.
             format!(
-                "neighbour list (the largest buffer) {:.1} MiB, {:.1} MiB with its growth \
-                 room, against the 128.0 MiB",
+                "neighbour list {:.1} MiB, {:.1} MiB with its growth room, in 1 chunk under \
+                 the 128.0 MiB storage-binding limit; wall histories (the largest buffer not \
+                 split) {:.1} MiB",
                 16_000.0 * 32.0 / MIB,
-                20_000.0 * 32.0 / MIB
+                20_000.0 * 32.0 / MIB,
+                3_000.0 * 32.0 / MIB
             ),
         ] {
             assert!(text.contains(&want), "{want:?} in {text}");
         }
         assert!(!describe(10, None, None).contains("GPU"));
+        // The full-size PH101 ε0 = 15% tablet on lavapipe: 306.1 MiB of list in three chunks.
+        let full = describe(
+            501_484,
+            None,
+            Some(GpuLimits {
+                name: "lavapipe",
+                max_binding_bytes: 128 << 20,
+            }),
+        );
+        assert!(
+            full.contains("306.1 MiB with its growth room, in 3 chunks under the 128.0 MiB"),
+            "{full}"
+        );
+        assert_eq!(gpu_list_chunks(1000, 128 << 20), 1);
+        assert_eq!(gpu_list_chunks(1000, 20_000 * 32), 1);
+        assert_eq!(gpu_list_chunks(1000, 20_000 * 32 - 1), 2);
+        assert_eq!(gpu_unsplit_bytes(1000), 96_000);
     }
 
     #[test]

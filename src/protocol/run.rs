@@ -144,25 +144,26 @@ pub fn named_packing(
     Ok(Some((particles, report)))
 }
 
-/// Refuses a tablet whose neighbour list (at [`NEIGHBOURS_PER_PARTICLE`] entries a
-/// particle) would not fit the GPU's largest storage binding, before anything is allocated.
-/// wgpu does not say how much memory a GPU has; the binding limit is what the engine's
-/// largest buffer must respect.
+/// Refuses a tablet whose largest unsplit GPU buffer (the wall contact histories, three
+/// entries a particle: [`gpu_unsplit_bytes`]) would not fit the GPU's largest storage
+/// binding, before anything is allocated. The neighbour list is split into chunks that fit
+/// (`engine::gpu::chunks`); wgpu does not say how much memory a GPU has, so an allocation
+/// past it fails when made and stops the run as a device fault.
 ///
-/// [`NEIGHBOURS_PER_PARTICLE`]: crate::engine::memory::NEIGHBOURS_PER_PARTICLE
+/// [`gpu_unsplit_bytes`]: crate::engine::memory::gpu_unsplit_bytes
 pub fn check_gpu_bindings(n_particles: u64, max_binding_bytes: u64) -> Result<()> {
-    use crate::engine::memory::{gpu_list_bytes, MIB, NEIGHBOURS_PER_PARTICLE as per};
-    let per_particle = gpu_list_bytes(1);
-    let entry = per_particle / per;
-    let needed = gpu_list_bytes(n_particles);
+    use crate::engine::memory::{gpu_unsplit_bytes, MIB};
+    let per_particle = gpu_unsplit_bytes(1);
+    let needed = gpu_unsplit_bytes(n_particles);
     if needed > max_binding_bytes {
         return Err(Error::invalid(
             "formulation particle count",
             n_particles,
             format!(
                 "at most about {} particles on this GPU: its largest storage binding \
-                 ({:.1} MiB) must hold the neighbour list, about {per} entries of {entry} \
-                 bytes a particle ({:.1} MiB here); use --backend cpu",
+                 ({:.1} MiB) must hold the wall contact histories, {per_particle} bytes a \
+                 particle ({:.1} MiB here; the neighbour list is split across bindings, \
+                 these are not); use --backend cpu",
                 max_binding_bytes / per_particle,
                 max_binding_bytes as f64 / MIB,
                 needed as f64 / MIB

@@ -265,7 +265,18 @@ pub struct GpuGrid {
 pub struct GpuListParams {
     pub skin: f32,
     pub capacity: u32,
-    pub _pad: [u32; 2],
+    pub chunk_len: u32,
+    pub chunks: u32,
+}
+
+/// Mirrors `ListChunk` in types.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuListChunk {
+    pub first: u32,
+    pub count: u32,
+    pub slot: u32,
+    pub _pad: u32,
 }
 
 /// Mirrors `ScanParams` in scan.wgsl.
@@ -273,7 +284,8 @@ pub struct GpuListParams {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuScanParams {
     pub len: u32,
-    pub _pad: [u32; 3],
+    pub base: u32,
+    pub _pad: [u32; 2],
 }
 
 /// Mirrors `ControlParams` in types.wgsl.
@@ -293,9 +305,11 @@ pub struct GpuControlParams {
     pub groups_n: u32,
     pub groups_cells: u32,
     pub blocks_cells: u32,
-    pub blocks_n: u32,
+    pub blocks_chunk: u32,
     pub groups_commit: u32,
     pub n_tablets: u32,
+    pub groups_chunk: u32,
+    pub _pad: [u32; 3],
 }
 
 /// Mirrors `TabletRange` in types.wgsl: a tablet's particles and reduce workgroups.
@@ -478,11 +492,17 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
         ),
         (
             "neighbours_fill",
-            layout!(GpuListParams, "ListParams", [skin => "skin", capacity => "capacity"]),
+            layout!(GpuListParams, "ListParams", [skin => "skin", capacity => "capacity",
+                chunk_len => "chunk_len", chunks => "chunks"]),
+        ),
+        (
+            "neighbours_fill",
+            layout!(GpuListChunk, "ListChunk", [first => "first", count => "count",
+                slot => "slot"]),
         ),
         (
             "scan_blocks",
-            layout!(GpuScanParams, "ScanParams", [len => "len"]),
+            layout!(GpuScanParams, "ScanParams", [len => "len", base => "base"]),
         ),
         (
             "control",
@@ -492,8 +512,8 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
                 floor_fraction => "floor_fraction", half_skin => "half_skin",
                 profile => "profile", punch => "punch", groups_n => "groups_n",
                 groups_cells => "groups_cells", blocks_cells => "blocks_cells",
-                blocks_n => "blocks_n", groups_commit => "groups_commit",
-                n_tablets => "n_tablets"]),
+                blocks_chunk => "blocks_chunk", groups_commit => "groups_commit",
+                n_tablets => "n_tablets", groups_chunk => "groups_chunk"]),
         ),
         (
             "control",

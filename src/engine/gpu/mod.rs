@@ -2,10 +2,12 @@
 //! own limits are requested), shader composition from the shared WGSL pieces in `shaders/`,
 //! `#[repr(C)]` mirrors of the WGSL structs, and [`GpuSimulation`], which runs every stage
 //! (bin, neighbours, forces, integrate, reduce, control) on the device; [`maps`] voxelises
-//! the cumulative porosity maps (SPEC §10.3). Diagnostic kernels run the WGSL contact law
+//! the cumulative porosity maps (SPEC §10.3); [`chunks`] splits the neighbour list where one
+//! binding cannot hold it. Diagnostic kernels run the WGSL contact law
 //! and the double-single arithmetic on tables of inputs so that tests compare them with the
 //! CPU reference.
 
+pub mod chunks;
 pub mod device;
 pub mod kernels;
 pub mod layout;

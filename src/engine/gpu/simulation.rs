@@ -4,14 +4,18 @@
 //! passes and other steps skip them, and an event of the compaction protocol (or a full
 //! neighbour list) halts the device until the host resumes it. The host reads back only
 //! the 48-byte control state after each submission and the full state at output times.
+//! The neighbour list is split into chunks where one binding cannot hold it
+//! ([`super::chunks`]); the stages that touch it run once per chunk.
 
 use glam::{DVec3, Vec4};
 
+use super::chunks::{join, split, ListLayout};
 use super::device::Gpu;
 use super::kernels::{read_buffer, storage, uniform, Kernel};
 use super::layout::{
-    GpuControl, GpuControlParams, GpuEntry, GpuGrid, GpuListParams, GpuPairParams, GpuReduction,
-    GpuScanParams, GpuStepParams, GpuSwellMaterial, GpuSwellParams, GpuTabletRange, GpuWall,
+    GpuControl, GpuControlParams, GpuEntry, GpuGrid, GpuListChunk, GpuListParams, GpuPairParams,
+    GpuReduction, GpuScanParams, GpuStepParams, GpuSwellMaterial, GpuSwellParams, GpuTabletRange,
+    GpuWall,
 };
 use crate::config::SpeedProfile;
 use crate::engine::control::{
@@ -52,7 +56,9 @@ mod arg {
     pub const SCAN_ONE: u64 = 5;
     pub const SCAN_N: u64 = 6;
     pub const COMMIT: u64 = 7;
-    pub const SLOTS: usize = 8;
+    pub const CHUNK: u64 = 8;
+    pub const REBUILD_CHUNK: u64 = 9;
+    pub const SLOTS: usize = 10;
 }
 
 /// Splits f64 coordinates into double-single (hi, lo) f32 parts.
@@ -166,7 +172,6 @@ struct Buffers {
     list: wgpu::Buffer,
     control_params: wgpu::Buffer,
     scan_cells: wgpu::Buffer,
-    scan_n: wgpu::Buffer,
     pos_hi: wgpu::Buffer,
     pos_lo: wgpu::Buffer,
     vel: wgpu::Buffer,
@@ -174,16 +179,12 @@ struct Buffers {
     info: wgpu::Buffer,
     ref_hi: wgpu::Buffer,
     ref_lo: wgpu::Buffer,
-    offsets: wgpu::Buffer,
-    entries: wgpu::Buffer,
-    new_offsets: wgpu::Buffer,
-    new_entries: wgpu::Buffer,
+    lists: ListBuffers,
     cell_start: wgpu::Buffer,
     cursor: wgpu::Buffer,
     cell_of: wgpu::Buffer,
     sorted: wgpu::Buffer,
     cell_sums: wgpu::Buffer,
-    n_sums: wgpu::Buffer,
     wall_hist: wgpu::Buffer,
     pairs: wgpu::Buffer,
     wall_pairs: wgpu::Buffer,
@@ -199,6 +200,81 @@ struct Buffers {
     dry: wgpu::Buffer,
 }
 
+/// The neighbour list's buffers, made together for one [`ListLayout`] and replaced together
+/// when it changes.
+struct ListBuffers {
+    /// Chunk-local CSR offsets of every slot: the current list and the one being rebuilt.
+    offsets: wgpu::Buffer,
+    new_offsets: wgpu::Buffer,
+    /// Each chunk's entries: the current list and the one being rebuilt.
+    entries: Vec<wgpu::Buffer>,
+    new_entries: Vec<wgpu::Buffer>,
+    /// Each chunk's `ListChunk` and the scan parameters over its list lengths.
+    chunk: Vec<wgpu::Buffer>,
+    scan: Vec<wgpu::Buffer>,
+    /// Block sums of that scan (shared: the chunks scan one after the other).
+    sums: wgpu::Buffer,
+}
+
+impl ListBuffers {
+    /// Buffers for `layout` holding the chunked list `slots`, `entries` (from [`split`]).
+    fn new(gpu: &Gpu, layout: &ListLayout, slots: &[u32], entries: &[Vec<GpuEntry>]) -> Self {
+        let entry = std::mem::size_of::<GpuEntry>();
+        let (mut chunk, mut scan) = (Vec::new(), Vec::new());
+        for c in 0..layout.chunks {
+            let (first, count) = layout.chunk(c);
+            let slot = layout.slot(c);
+            let own = GpuListChunk {
+                first,
+                count,
+                slot,
+                _pad: 0,
+            };
+            chunk.push(uniform(gpu, "list chunk", &own));
+            let params = GpuScanParams {
+                len: count,
+                base: slot,
+                _pad: [0; 2],
+            };
+            scan.push(uniform(gpu, "scan list chunk", &params));
+        }
+        ListBuffers {
+            offsets: storage(gpu, "offsets", slots),
+            new_offsets: zeroed(gpu, "new offsets", layout.slots(), 4),
+            entries: entries.iter().map(|e| storage(gpu, "entries", e)).collect(),
+            new_entries: entries
+                .iter()
+                .map(|_| zeroed(gpu, "new entries", layout.capacity as usize, entry))
+                .collect(),
+            chunk,
+            scan,
+            sums: zeroed(
+                gpu,
+                "list block sums",
+                groups(layout.chunk_len as u64, SCAN_BLOCK) as usize,
+                4,
+            ),
+        }
+    }
+
+    fn all(&self) -> impl Iterator<Item = &wgpu::Buffer> {
+        [&self.offsets, &self.new_offsets, &self.sums]
+            .into_iter()
+            .chain(&self.entries)
+            .chain(&self.new_entries)
+            .chain(&self.chunk)
+            .chain(&self.scan)
+    }
+
+    /// Frees the device memory of the entry buffers now (they are about to be replaced;
+    /// the bind groups that still name them are replaced too before any use).
+    fn destroy_entries(&self) {
+        for b in self.entries.iter().chain(&self.new_entries) {
+            b.destroy();
+        }
+    }
+}
+
 /// Bind groups of every dispatch (an automatic pipeline layout fits only its own pipeline).
 struct Binds {
     bin_clear: wgpu::BindGroup,
@@ -206,13 +282,14 @@ struct Binds {
     bin_scatter: wgpu::BindGroup,
     /// scan_blocks, scan_sums, scan_add over the cell counts.
     scan_cells: [wgpu::BindGroup; 3],
-    /// The same over the list lengths.
-    scan_n: [wgpu::BindGroup; 3],
-    neighbours_count: wgpu::BindGroup,
+    /// The same over each chunk's list lengths.
+    scan_n: Vec<[wgpu::BindGroup; 3]>,
+    /// Per chunk of the list, like every bind group that names its entries.
+    neighbours_count: Vec<wgpu::BindGroup>,
     neighbours_check: wgpu::BindGroup,
-    neighbours_fill: wgpu::BindGroup,
-    neighbours_commit: wgpu::BindGroup,
-    forces: wgpu::BindGroup,
+    neighbours_fill: Vec<wgpu::BindGroup>,
+    neighbours_commit: Vec<wgpu::BindGroup>,
+    forces: Vec<wgpu::BindGroup>,
     integrate: wgpu::BindGroup,
     reduce_partials: wgpu::BindGroup,
     reduce_final: wgpu::BindGroup,
@@ -225,8 +302,12 @@ pub struct GpuSimulation {
     b: Buffers,
     binds: Binds,
     n: u32,
-    /// Entries the list buffers hold.
-    capacity: u32,
+    /// How the neighbour list is split, and the most entries one chunk's buffer may hold
+    /// (the binding limit).
+    layout: ListLayout,
+    max_entries: u64,
+    /// Changes of the list layout so far (the swell stage's bind groups follow them).
+    layout_changes: u64,
     /// Cells the cell buffers hold.
     cell_capacity: u32,
     grid: GpuGrid,
@@ -252,10 +333,11 @@ pub struct GpuSimulation {
 /// Buffers and bind groups of the swell stage.
 struct SwellBuffers {
     params: wgpu::Buffer,
-    rate: wgpu::BindGroup,
+    /// Per chunk of the list.
+    rate: Vec<wgpu::BindGroup>,
     apply: wgpu::BindGroup,
-    /// The list buffers the bind groups were made with (they change when the list grows).
-    entries_size: u64,
+    /// The list layout the bind groups were made with (`layout_changes`).
+    layout: u64,
 }
 
 fn indirect_storage(gpu: &Gpu, label: &str, data: &[u32]) -> wgpu::Buffer {
@@ -317,6 +399,20 @@ impl GpuSimulation {
         punches: &[Option<PunchControl>],
         controls: &[ControlState],
     ) -> Result<GpuSimulation> {
+        let limit = gpu.limits.max_storage_buffer_binding_size;
+        GpuSimulation::upload_batch_with_binding_limit(gpu, sims, punches, controls, limit)
+    }
+
+    /// [`GpuSimulation::upload_batch`] with no list buffer larger than `binding_limit` bytes
+    /// (nor the adapter's limits): a smaller limit than the adapter's splits the neighbour
+    /// list into more chunks, which tests use to run the split path on small tablets.
+    pub fn upload_batch_with_binding_limit(
+        gpu: &Gpu,
+        sims: &[Simulation],
+        punches: &[Option<PunchControl>],
+        controls: &[ControlState],
+        binding_limit: u64,
+    ) -> Result<GpuSimulation> {
         let first = sims
             .first()
             .ok_or_else(|| Error::Run("a GPU batch needs at least one tablet".into()))?;
@@ -351,21 +447,8 @@ impl GpuSimulation {
         }
         let n: usize = sims.iter().map(|s| s.particles.len()).sum();
         let n_tablets = sims.len();
-        let limit = gpu.limits.max_storage_buffer_binding_size;
-        let entry_size = std::mem::size_of::<GpuEntry>() as u64;
-        let max_entries = (limit / entry_size).min(u32::MAX as u64) as usize;
+        let max_entries = max_list_entries(gpu, binding_limit);
         let listed: usize = sims.iter().map(|s| s.neighbours.entries.len()).sum();
-        let wanted = ((listed as f64 * GROWTH) as usize)
-            .max(MIN_ENTRIES_PER_PARTICLE * n)
-            .max(n + 1);
-        let capacity = wanted.min(max_entries);
-        if capacity < listed || capacity < n + 1 {
-            return Err(Error::Run(format!(
-                "a neighbour list of {} entries exceeds the adapter's largest storage binding \
-                 ({limit} bytes, {max_entries} entries)",
-                listed.max(n + 1)
-            )));
-        }
 
         let mut hi = Vec::with_capacity(n);
         let mut lo = Vec::with_capacity(n);
@@ -375,7 +458,7 @@ impl GpuSimulation {
         let mut omega: Vec<Vec4> = Vec::with_capacity(n);
         let mut info: Vec<[u32; 2]> = Vec::with_capacity(n);
         let mut offsets: Vec<u32> = Vec::with_capacity(n + 1);
-        let mut entries: Vec<GpuEntry> = Vec::with_capacity(capacity);
+        let mut entries: Vec<GpuEntry> = Vec::with_capacity(listed);
         let mut wall_hist: Vec<GpuEntry> = Vec::with_capacity(NUM_WALLS * n);
         let mut dry: Vec<[f32; 2]> = Vec::with_capacity(n);
         let mut walls: Vec<GpuWall> = Vec::with_capacity(NUM_WALLS * n_tablets);
@@ -439,7 +522,11 @@ impl GpuSimulation {
             group += g;
         }
         offsets.push(entries.len() as u32);
-        entries.resize(capacity, GpuEntry::default());
+        let wanted = ((listed as f64 * GROWTH) as usize)
+            .max(MIN_ENTRIES_PER_PARTICLE * n)
+            .max(n + 1);
+        let layout = ListLayout::fit(n as u32, &offsets, wanted as f64 / n as f64, max_entries)?;
+        let (slots, chunk_entries) = split(&layout, &offsets, &entries);
         let reduce_groups = group;
         let mut params = GpuStepParams::new(&first.params, n as u32, (nm * n_tablets) as u32);
         params.materials_per_tablet = nm.max(1) as u32;
@@ -457,19 +544,14 @@ impl GpuSimulation {
         let cells = grid.n_cells as usize;
         let list = GpuListParams {
             skin: first.params.skin_m as f32,
-            capacity: capacity as u32,
-            _pad: [0; 2],
+            capacity: layout.capacity,
+            chunk_len: layout.chunk_len,
+            chunks: layout.chunks,
         };
         let control_params: Vec<GpuControlParams> = punches
             .iter()
             .map(|punch| {
-                let mut cp = control_params(
-                    punch.as_ref(),
-                    &first.params,
-                    n as u32,
-                    capacity as u32,
-                    grid.n_cells,
-                );
+                let mut cp = control_params(punch.as_ref(), &first.params, &layout, grid.n_cells);
                 cp.groups_n = reduce_groups.max(cp.groups_n);
                 cp.n_tablets = n_tablets as u32;
                 cp
@@ -504,15 +586,8 @@ impl GpuSimulation {
                 "scan cells",
                 &GpuScanParams {
                     len: grid.n_cells,
-                    _pad: [0; 3],
-                },
-            ),
-            scan_n: uniform(
-                gpu,
-                "scan n",
-                &GpuScanParams {
-                    len: n as u32,
-                    _pad: [0; 3],
+                    base: 0,
+                    _pad: [0; 2],
                 },
             ),
             pos_hi: storage(gpu, "pos_hi", &hi),
@@ -522,10 +597,7 @@ impl GpuSimulation {
             info: storage(gpu, "info", &info),
             ref_hi: storage(gpu, "ref_hi", &ref_hi),
             ref_lo: storage(gpu, "ref_lo", &ref_lo),
-            offsets: storage(gpu, "offsets", &offsets),
-            entries: storage(gpu, "entries", &entries),
-            new_offsets: zeroed(gpu, "new offsets", n + 1, 4),
-            new_entries: zeroed(gpu, "new entries", capacity, entry_size as usize),
+            lists: ListBuffers::new(gpu, &layout, &slots, &chunk_entries),
             cell_start: zeroed(gpu, "cell start", cells + 1, 4),
             cursor: zeroed(gpu, "cursor", cells + 1, 4),
             cell_of: zeroed(gpu, "cell of", n, 4),
@@ -534,12 +606,6 @@ impl GpuSimulation {
                 gpu,
                 "cell block sums",
                 groups(cells as u64, SCAN_BLOCK) as usize,
-                4,
-            ),
-            n_sums: zeroed(
-                gpu,
-                "list block sums",
-                groups(n as u64, SCAN_BLOCK) as usize,
                 4,
             ),
             wall_hist: storage(gpu, "wall_hist", &wall_hist),
@@ -568,7 +634,9 @@ impl GpuSimulation {
             b,
             binds,
             n: n as u32,
-            capacity: capacity as u32,
+            layout,
+            max_entries,
+            layout_changes: 0,
             cell_capacity: grid.n_cells,
             grid,
             interaction_range_m: range,
@@ -597,7 +665,6 @@ impl GpuSimulation {
             &b.list,
             &b.control_params,
             &b.scan_cells,
-            &b.scan_n,
             &b.pos_hi,
             &b.pos_lo,
             &b.vel,
@@ -605,16 +672,11 @@ impl GpuSimulation {
             &b.info,
             &b.ref_hi,
             &b.ref_lo,
-            &b.offsets,
-            &b.entries,
-            &b.new_offsets,
-            &b.new_entries,
             &b.cell_start,
             &b.cursor,
             &b.cell_of,
             &b.sorted,
             &b.cell_sums,
-            &b.n_sums,
             &b.wall_hist,
             &b.pairs,
             &b.wall_pairs,
@@ -629,7 +691,8 @@ impl GpuSimulation {
             &b.args,
             &b.dry,
         ]
-        .iter()
+        .into_iter()
+        .chain(b.lists.all())
         .map(|buffer| buffer.size())
         .sum()
     }
@@ -654,9 +717,14 @@ impl GpuSimulation {
         self.tablets.len()
     }
 
-    /// Entries the neighbour-list buffers hold now.
+    /// Entries each chunk's neighbour-list buffers hold now.
     pub fn list_capacity(&self) -> u32 {
-        self.capacity
+        self.layout.capacity
+    }
+
+    /// How the neighbour list is split now.
+    pub fn list_layout(&self) -> ListLayout {
+        self.layout
     }
 
     /// Writes the indirect arguments of the next step from the host copy of the control
@@ -677,8 +745,10 @@ impl GpuSimulation {
             set(arg::REBUILD_N, rebuild * cp.groups_n);
             set(arg::SCAN_CELLS, rebuild * cp.blocks_cells);
             set(arg::SCAN_ONE, rebuild);
-            set(arg::SCAN_N, rebuild * cp.blocks_n);
+            set(arg::SCAN_N, rebuild * cp.blocks_chunk);
             set(arg::COMMIT, rebuild * cp.groups_commit);
+            set(arg::CHUNK, cp.groups_chunk);
+            set(arg::REBUILD_CHUNK, rebuild * cp.groups_chunk);
         }
         gpu.queue
             .write_buffer(&self.b.args, 0, bytemuck::cast_slice(&a));
@@ -722,47 +792,51 @@ impl GpuSimulation {
             d("bin", &k.scan_sums, &bd.scan_cells[1], Some(arg::SCAN_ONE)),
             d("bin", &k.scan_add, &bd.scan_cells[2], Some(arg::SCAN_CELLS)),
             d("bin", &k.bin_scatter, &bd.bin_scatter, Some(arg::REBUILD_N)),
-            d(
+        ];
+        // The neighbours stage chunk by chunk: count, scan each chunk's lengths, check them
+        // all, then fill and commit.
+        for bind in &bd.neighbours_count {
+            list.push(d(
                 "neighbours",
                 &k.neighbours_count,
-                &bd.neighbours_count,
-                Some(arg::REBUILD_N),
-            ),
-            d(
-                "neighbours",
-                &k.scan_blocks,
-                &bd.scan_n[0],
-                Some(arg::SCAN_N),
-            ),
-            d(
-                "neighbours",
-                &k.scan_sums,
-                &bd.scan_n[1],
-                Some(arg::SCAN_ONE),
-            ),
-            d("neighbours", &k.scan_add, &bd.scan_n[2], Some(arg::SCAN_N)),
-            d(
-                "neighbours",
-                &k.neighbours_check,
-                &bd.neighbours_check,
-                None,
-            ),
-            d(
+                bind,
+                Some(arg::REBUILD_CHUNK),
+            ));
+        }
+        for scan in &bd.scan_n {
+            list.extend([
+                d("neighbours", &k.scan_blocks, &scan[0], Some(arg::SCAN_N)),
+                d("neighbours", &k.scan_sums, &scan[1], Some(arg::SCAN_ONE)),
+                d("neighbours", &k.scan_add, &scan[2], Some(arg::SCAN_N)),
+            ]);
+        }
+        list.push(d(
+            "neighbours",
+            &k.neighbours_check,
+            &bd.neighbours_check,
+            None,
+        ));
+        for bind in &bd.neighbours_fill {
+            list.push(d(
                 "neighbours",
                 &k.neighbours_fill,
-                &bd.neighbours_fill,
-                Some(arg::REBUILD_N),
-            ),
-            d(
+                bind,
+                Some(arg::REBUILD_CHUNK),
+            ));
+        }
+        for bind in &bd.neighbours_commit {
+            list.push(d(
                 "neighbours",
                 &k.neighbours_commit,
-                &bd.neighbours_commit,
+                bind,
                 Some(arg::COMMIT),
-            ),
-        ];
+            ));
+        }
         if !rebuild_only {
+            for bind in &bd.forces {
+                list.push(d("forces", &k.forces, bind, Some(arg::CHUNK)));
+            }
             list.extend([
-                d("forces", &k.forces, &bd.forces, Some(arg::STEP)),
                 d("integrate", &k.integrate, &bd.integrate, Some(arg::STEP)),
                 d(
                     "reduce",
@@ -988,53 +1062,77 @@ impl GpuSimulation {
             .write_buffer(&self.b.walls, at, bytemuck::cast_slice(&w));
     }
 
-    /// Grows the list buffers to hold `needed` entries with headroom, keeping the current
-    /// list (the next rebuild carries its histories over).
+    /// Grows the list buffers after a rebuild whose longest chunk list needed `needed`
+    /// entries: room for that density with headroom, in more and shorter chunks where one
+    /// binding cannot hold it, keeping the current list (the next rebuild carries its
+    /// histories over).
     fn grow_list(&mut self, gpu: &Gpu, needed: u32) -> Result<()> {
-        let limit = gpu.limits.max_storage_buffer_binding_size;
-        let max_entries = (limit / std::mem::size_of::<GpuEntry>() as u64).min(u32::MAX as u64);
-        if needed as u64 > max_entries {
+        let (offsets, entries) = self.read_csr(gpu)?;
+        let per_particle = needed as f64 * GROWTH / self.layout.chunk_len as f64;
+        let layout = ListLayout::fit(self.n, &offsets, per_particle, self.max_entries)?;
+        if layout.chunk_len == self.layout.chunk_len && layout.capacity <= self.layout.capacity {
             return Err(Error::Run(format!(
-                "the neighbour list needs {needed} entries, more than the adapter's largest \
-                 storage binding holds ({limit} bytes, {max_entries} entries)"
+                "the neighbour list needs {needed} entries for {} particles, more than the \
+                 adapter's largest storage binding holds ({} entries)",
+                self.layout.chunk_len, self.max_entries
             )));
         }
-        let capacity = ((needed as f64 * GROWTH) as u64).min(max_entries) as u32;
-        self.resize_list(gpu, capacity)
+        self.set_layout(gpu, layout, &offsets, &entries);
+        Ok(())
     }
 
-    /// Re-allocates the list buffers for `capacity` entries (at least the current list's
-    /// length and n + 1), keeping the current list. Tests use it to force a growth.
+    /// Re-allocates the list buffers for `capacity` entries a chunk (at least the longest
+    /// chunk list now and its particles + 1), keeping the current list and its split. Tests
+    /// use it to force a growth.
     pub fn resize_list(&mut self, gpu: &Gpu, capacity: u32) -> Result<()> {
-        let n = self.n as usize;
-        let total = read_buffer::<u32>(gpu, &self.b.offsets)?[n];
-        if capacity < total || capacity < self.n + 1 {
+        let (offsets, entries) = self.read_csr(gpu)?;
+        let layout = ListLayout {
+            capacity,
+            ..self.layout
+        };
+        let longest = layout.longest(&offsets);
+        if capacity < longest || capacity < layout.chunk_len + 1 {
             return Err(Error::Run(format!(
-                "list capacity {capacity} is below the current list ({total} entries) or n + 1"
+                "list capacity {capacity} is below the longest chunk list ({longest} entries) \
+                 or its particles + 1"
             )));
         }
-        let entry = std::mem::size_of::<GpuEntry>();
-        let entries = zeroed(gpu, "entries", capacity as usize, entry);
-        let mut encoder = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("resize list"),
-            });
-        let keep = (total as u64 * entry as u64).max(4).min(entries.size());
-        encoder.copy_buffer_to_buffer(&self.b.entries, 0, &entries, 0, keep);
-        gpu.queue.submit([encoder.finish()]);
-        self.b.entries = entries;
-        self.b.new_entries = zeroed(gpu, "new entries", capacity as usize, entry);
-        self.capacity = capacity;
-        self.list.capacity = capacity;
+        self.set_layout(gpu, layout, &offsets, &entries);
+        Ok(())
+    }
+
+    /// The current neighbour list as plain CSR (n + 1 offsets, the entries in particle
+    /// order), read back and joined from its chunks.
+    fn read_csr(&self, gpu: &Gpu) -> Result<(Vec<u32>, Vec<GpuEntry>)> {
+        let slots: Vec<u32> = read_buffer(gpu, &self.b.lists.offsets)?;
+        let parts = self
+            .b
+            .lists
+            .entries
+            .iter()
+            .map(|b| read_buffer::<GpuEntry>(gpu, b))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(join(&self.layout, &slots, &parts))
+    }
+
+    /// Moves the list (`offsets`, `entries` as plain CSR) into new buffers of `layout`: the
+    /// old entry buffers are freed first, so the device holds one list at a time.
+    fn set_layout(&mut self, gpu: &Gpu, layout: ListLayout, offsets: &[u32], entries: &[GpuEntry]) {
+        let (slots, parts) = split(&layout, offsets, entries);
+        self.b.lists.destroy_entries();
+        self.b.lists = ListBuffers::new(gpu, &layout, &slots, &parts);
+        self.layout = layout;
+        self.layout_changes += 1;
+        self.list.capacity = layout.capacity;
+        self.list.chunk_len = layout.chunk_len;
+        self.list.chunks = layout.chunks;
         for cp in &mut self.control_params {
-            cp.groups_commit = commit_groups(self.n, capacity);
+            set_list_groups(cp, &layout);
         }
         gpu.queue
             .write_buffer(&self.b.list, 0, bytemuck::bytes_of(&self.list));
         self.write_control_params(gpu);
         self.binds = make_binds(gpu, &self.kernels, &self.b);
-        Ok(())
     }
 
     /// Makes the cell grid fit particles of radius up to `radius_m` (swelling grows them);
@@ -1055,7 +1153,7 @@ impl GpuSimulation {
         if self
             .swelling
             .as_ref()
-            .is_none_or(|s| s.entries_size != self.b.entries.size())
+            .is_none_or(|s| s.layout != self.layout_changes)
         {
             let mats: Vec<GpuSwellMaterial> = step
                 .materials
@@ -1071,24 +1169,30 @@ impl GpuSimulation {
             let materials = storage(gpu, "swell materials", &mats);
             let growth = zeroed(gpu, "growth", self.n as usize, 4);
             let b = &self.b;
-            let at = |k: &Kernel| {
-                k.bind_at(
-                    gpu,
-                    &[
-                        (0, &params),
-                        (1, &b.pos_hi),
-                        (2, &b.pos_lo),
-                        (5, &b.info),
-                        (6, &b.offsets),
-                        (7, &b.entries),
-                        (8, &b.walls),
-                        (9, &materials),
-                        (10, &b.dry),
-                        (11, &growth),
-                    ],
-                )
-            };
-            let rate = at(&self.kernels.swell_rate);
+            let rate = b
+                .lists
+                .entries
+                .iter()
+                .zip(&b.lists.chunk)
+                .map(|(entries, chunk)| {
+                    self.kernels.swell_rate.bind_at(
+                        gpu,
+                        &[
+                            (0, &params),
+                            (1, &b.pos_hi),
+                            (2, &b.pos_lo),
+                            (5, &b.info),
+                            (6, &b.lists.offsets),
+                            (7, entries),
+                            (8, &b.walls),
+                            (9, &materials),
+                            (10, &b.dry),
+                            (11, &growth),
+                            (12, chunk),
+                        ],
+                    )
+                })
+                .collect();
             let apply = self.kernels.swell_apply.bind_at(
                 gpu,
                 &[
@@ -1103,7 +1207,7 @@ impl GpuSimulation {
                 params,
                 rate,
                 apply,
-                entries_size: b.entries.size(),
+                layout: self.layout_changes,
             });
         }
         let sw = self.swelling.as_ref().expect("made above");
@@ -1126,9 +1230,12 @@ impl GpuSimulation {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("swell"),
             });
-        self.kernels
-            .swell_rate
-            .dispatch(gpu, &mut encoder, &sw.rate, self.n)?;
+        for (c, bind) in sw.rate.iter().enumerate() {
+            let (_, count) = self.layout.chunk(c as u32);
+            self.kernels
+                .swell_rate
+                .dispatch(gpu, &mut encoder, bind, count)?;
+        }
         self.kernels
             .swell_apply
             .dispatch(gpu, &mut encoder, &sw.apply, self.n)?;
@@ -1161,7 +1268,8 @@ impl GpuSimulation {
             0,
             bytemuck::bytes_of(&GpuScanParams {
                 len: grid.n_cells,
-                _pad: [0; 3],
+                base: 0,
+                _pad: [0; 2],
             }),
         );
         for cp in &mut self.control_params {
@@ -1209,10 +1317,17 @@ impl GpuSimulation {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("forces"),
             });
-        self.kernels
-            .forces
-            .dispatch(gpu, &mut encoder, &self.binds.forces, self.n)?;
+        self.dispatch_forces(gpu, &mut encoder)?;
         gpu.queue.submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Records the forces stage, once per chunk of the list.
+    fn dispatch_forces(&self, gpu: &Gpu, encoder: &mut wgpu::CommandEncoder) -> Result<()> {
+        for (c, bind) in self.binds.forces.iter().enumerate() {
+            let (_, count) = self.layout.chunk(c as u32);
+            self.kernels.forces.dispatch(gpu, encoder, bind, count)?;
+        }
         Ok(())
     }
 
@@ -1228,9 +1343,7 @@ impl GpuSimulation {
                     label: Some("raw steps"),
                 });
             for _ in 0..k {
-                self.kernels
-                    .forces
-                    .dispatch(gpu, &mut encoder, &self.binds.forces, self.n)?;
+                self.dispatch_forces(gpu, &mut encoder)?;
                 self.kernels.integrate.dispatch(
                     gpu,
                     &mut encoder,
@@ -1293,9 +1406,7 @@ impl GpuSimulation {
         let force: Vec<[f32; 4]> = read_buffer(gpu, &self.b.force)?;
         let torque: Vec<[f32; 4]> = read_buffer(gpu, &self.b.torque)?;
         let wall_force: Vec<[f32; 4]> = read_buffer(gpu, &self.b.wall_force)?;
-        let total = read_buffer::<u32>(gpu, &self.b.offsets)?[n] as usize;
-        let mut entries: Vec<GpuEntry> = read_buffer(gpu, &self.b.entries)?;
-        entries.truncate(total);
+        let (_, entries) = self.read_csr(gpu)?;
         Ok(GpuForceResult {
             force: force[..n].iter().map(dvec).collect(),
             torque: torque[..n].iter().map(dvec).collect(),
@@ -1308,15 +1419,12 @@ impl GpuSimulation {
     /// The current neighbour list with its histories, read back.
     pub fn read_list(&self, gpu: &Gpu) -> Result<NeighbourList> {
         let n = self.n as usize;
-        let offsets: Vec<u32> = read_buffer(gpu, &self.b.offsets)?;
-        let offsets = offsets[..n + 1].to_vec();
-        let total = offsets[n] as usize;
-        let entries: Vec<GpuEntry> = read_buffer(gpu, &self.b.entries)?;
+        let (offsets, entries) = self.read_csr(gpu)?;
         let ref_hi: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_hi)?;
         let ref_lo: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_lo)?;
         Ok(NeighbourList {
             offsets,
-            entries: entries[..total]
+            entries: entries
                 .iter()
                 .map(|e| NeighbourEntry {
                     partner: e.partner,
@@ -1357,8 +1465,7 @@ impl GpuSimulation {
         let vel: Vec<[f32; 4]> = read_buffer(gpu, &self.b.vel)?;
         let omega: Vec<[f32; 4]> = read_buffer(gpu, &self.b.omega)?;
         let dry: Vec<[f32; 2]> = read_buffer(gpu, &self.b.dry)?;
-        let offsets: Vec<u32> = read_buffer(gpu, &self.b.offsets)?;
-        let entries: Vec<GpuEntry> = read_buffer(gpu, &self.b.entries)?;
+        let (offsets, entries) = self.read_csr(gpu)?;
         let ref_hi: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_hi)?;
         let ref_lo: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_lo)?;
         let wall_hist: Vec<GpuEntry> = read_buffer(gpu, &self.b.wall_hist)?;
@@ -1430,18 +1537,30 @@ fn stride_groups(count: u64) -> u32 {
     groups(count, WG).min(MAX_STRIDE_GROUPS)
 }
 
-fn commit_groups(n: u32, capacity: u32) -> u32 {
-    stride_groups(capacity.max(n + 1) as u64)
+/// The most `GpuEntry`s one list buffer may hold: `binding_limit` bytes, within the
+/// adapter's binding and buffer limits.
+fn max_list_entries(gpu: &Gpu, binding_limit: u64) -> u64 {
+    let bytes = binding_limit
+        .min(gpu.limits.max_storage_buffer_binding_size)
+        .min(gpu.limits.max_buffer_size);
+    bytes / std::mem::size_of::<GpuEntry>() as u64
 }
 
-/// Control parameters for `n` particles.
+/// Sets the dispatch counts of the per-chunk stages for `layout`.
+fn set_list_groups(cp: &mut GpuControlParams, layout: &ListLayout) {
+    cp.blocks_chunk = groups(layout.chunk_len as u64, SCAN_BLOCK);
+    cp.groups_commit = stride_groups(layout.capacity.max(layout.chunk_len + 1) as u64);
+    cp.groups_chunk = groups(layout.chunk_len as u64, WG);
+}
+
+/// Control parameters for `layout.n` particles.
 fn control_params(
     punch: Option<&PunchControl>,
     params: &crate::engine::state::SimParams,
-    n: u32,
-    capacity: u32,
+    layout: &ListLayout,
     cells: u32,
 ) -> GpuControlParams {
+    let n = layout.n;
     let mut cp = GpuControlParams {
         dt: params.dt_s as f32,
         half_skin: (0.5 * params.skin_m) as f32,
@@ -1449,11 +1568,10 @@ fn control_params(
         groups_n: groups(n as u64, WG),
         groups_cells: stride_groups(cells as u64 + 1),
         blocks_cells: groups(cells as u64, SCAN_BLOCK),
-        blocks_n: groups(n as u64, SCAN_BLOCK),
-        groups_commit: commit_groups(n, capacity),
         area: 1.0,
         ..Default::default()
     };
+    set_list_groups(&mut cp, layout);
     if let Some(p) = punch {
         cp.punch = 1;
         cp.area = p.area_m2 as f32;
@@ -1499,21 +1617,94 @@ fn make_binds(gpu: &Gpu, k: &Kernels, b: &Buffers) -> Binds {
             k.scan_add.bind_at(gpu, &at),
         ]
     };
-    let search = [
-        (0, &b.params),
-        (1, &b.grid),
-        (2, &b.list),
-        (3, &b.pos_hi),
-        (4, &b.pos_lo),
-        (5, &b.cell_start),
-        (6, &b.sorted),
-        (9, &b.new_offsets),
-        (10, &b.new_entries),
-        (15, &b.info),
-    ];
-    let mut fill = search.to_vec();
-    fill.extend([(7, &b.offsets), (8, &b.entries)]);
+    let l = &b.lists;
+    // Per chunk: its ListChunk, entries and new entries.
+    let chunks: Vec<_> = l
+        .chunk
+        .iter()
+        .zip(&l.entries)
+        .zip(&l.new_entries)
+        .map(|((chunk, entries), new_entries)| (chunk, entries, new_entries))
+        .collect();
+    let search = |chunk, new_entries| {
+        vec![
+            (0, &b.params),
+            (1, &b.grid),
+            (2, &b.list),
+            (3, &b.pos_hi),
+            (4, &b.pos_lo),
+            (5, &b.cell_start),
+            (6, &b.sorted),
+            (9, &l.new_offsets),
+            (10, new_entries),
+            (15, &b.info),
+            (16, chunk),
+        ]
+    };
     Binds {
+        neighbours_count: chunks
+            .iter()
+            .map(|&(chunk, _, new)| k.neighbours_count.bind_at(gpu, &search(chunk, new)))
+            .collect(),
+        neighbours_fill: chunks
+            .iter()
+            .map(|&(chunk, entries, new)| {
+                let mut at = search(chunk, new);
+                at.extend([(7, &l.offsets), (8, entries)]);
+                k.neighbours_fill.bind_at(gpu, &at)
+            })
+            .collect(),
+        neighbours_commit: chunks
+            .iter()
+            .map(|&(chunk, entries, new)| {
+                k.neighbours_commit.bind_at(
+                    gpu,
+                    &[
+                        (3, &b.pos_hi),
+                        (4, &b.pos_lo),
+                        (7, &l.offsets),
+                        (8, entries),
+                        (9, &l.new_offsets),
+                        (10, new),
+                        (11, &b.ctrl),
+                        (13, &b.ref_hi),
+                        (14, &b.ref_lo),
+                        (16, chunk),
+                    ],
+                )
+            })
+            .collect(),
+        forces: chunks
+            .iter()
+            .map(|&(chunk, entries, _)| {
+                k.forces.bind(
+                    gpu,
+                    &[
+                        &b.params,
+                        &b.pos_hi,
+                        &b.pos_lo,
+                        &b.vel,
+                        &b.omega,
+                        &b.info,
+                        &l.offsets,
+                        entries,
+                        &b.wall_hist,
+                        &b.pairs,
+                        &b.wall_pairs,
+                        &b.walls,
+                        &b.force,
+                        &b.torque,
+                        &b.wall_force,
+                        chunk,
+                    ],
+                )
+            })
+            .collect(),
+        scan_n: l
+            .scan
+            .iter()
+            .map(|params| scan(params, &l.new_offsets, &l.sums))
+            .collect(),
         bin_clear: k
             .bin_clear
             .bind_at(gpu, &[(1, &b.grid), (3, &b.cell_start), (5, &b.cursor)]),
@@ -1538,52 +1729,14 @@ fn make_binds(gpu: &Gpu, k: &Kernels, b: &Buffers) -> Binds {
             ],
         ),
         scan_cells: scan(&b.scan_cells, &b.cell_start, &b.cell_sums),
-        scan_n: scan(&b.scan_n, &b.new_offsets, &b.n_sums),
-        neighbours_count: k.neighbours_count.bind_at(gpu, &search),
-        neighbours_fill: k.neighbours_fill.bind_at(gpu, &fill),
         neighbours_check: k.neighbours_check.bind_at(
             gpu,
             &[
                 (0, &b.params),
                 (2, &b.list),
-                (9, &b.new_offsets),
+                (9, &l.new_offsets),
                 (11, &b.ctrl),
                 (12, &b.args),
-            ],
-        ),
-        neighbours_commit: k.neighbours_commit.bind_at(
-            gpu,
-            &[
-                (0, &b.params),
-                (3, &b.pos_hi),
-                (4, &b.pos_lo),
-                (7, &b.offsets),
-                (8, &b.entries),
-                (9, &b.new_offsets),
-                (10, &b.new_entries),
-                (11, &b.ctrl),
-                (13, &b.ref_hi),
-                (14, &b.ref_lo),
-            ],
-        ),
-        forces: k.forces.bind(
-            gpu,
-            &[
-                &b.params,
-                &b.pos_hi,
-                &b.pos_lo,
-                &b.vel,
-                &b.omega,
-                &b.info,
-                &b.offsets,
-                &b.entries,
-                &b.wall_hist,
-                &b.pairs,
-                &b.wall_pairs,
-                &b.walls,
-                &b.force,
-                &b.torque,
-                &b.wall_force,
             ],
         ),
         integrate: k.integrate.bind(
