@@ -331,11 +331,13 @@ fn a_list_split_into_chunks_gives_the_same_run_bit_for_bit_and_relayouts_when_fu
             .unwrap(),
         };
         let uploaded = g.list_layout();
+        let mut tight = uploaded;
         if binding_limit.is_some() {
             // Tight: exactly the longest chunk list of the uploaded state.
             let longest = uploaded.longest(&start.neighbours.offsets);
             g.resize_list(&gpu, longest.max(uploaded.chunk_len + 1))
                 .unwrap();
+            tight = g.list_layout();
         }
         assert_eq!(g.advance(&gpu, 1500).unwrap(), 1500);
         let compacted = g.list_layout();
@@ -362,20 +364,27 @@ fn a_list_split_into_chunks_gives_the_same_run_bit_for_bit_and_relayouts_when_fu
         .unwrap();
         assert_eq!(g.advance(&gpu, 200).unwrap(), 200);
         g.download(&gpu, &mut out).unwrap();
-        (out, uploaded, compacted, g.allocated_bytes())
+        (out, uploaded, tight, compacted, g.allocated_bytes())
     };
-    let (whole, one, _, _) = run(None);
+    let (whole, one, _, _, _) = run(None);
     assert_eq!(one.chunks, 1);
     let per_particle =
         (start.neighbours.entries.len() as f64 * 1.25).max(12.0 * n as f64) / n as f64;
     let limit = (100.0 * per_particle) as u64 * entry;
-    let (chunked, four, relaid, bytes) = run(Some(limit));
-    eprintln!("uploaded {four:?}, after compaction {relaid:?}, {bytes} bytes allocated");
+    let (chunked, four, tight, relaid, bytes) = run(Some(limit));
+    eprintln!(
+        "uploaded {four:?}, made tight {tight:?}, after compaction {relaid:?}, {bytes} bytes"
+    );
     assert_eq!(four.chunks, 4, "{four:?}");
     assert!(relaid.chunks > 1, "still split: {relaid:?}");
+    // The tight list overflowed and was re-laid out: more room a chunk, or other chunks.
     assert!(
-        relaid != four && relaid.capacity as u64 * entry <= limit,
-        "re-laid out within the limit: {four:?} → {relaid:?}"
+        relaid.chunk_len != tight.chunk_len || relaid.capacity > tight.capacity,
+        "re-laid out: {tight:?} → {relaid:?}"
+    );
+    assert!(
+        relaid.capacity as u64 * entry <= limit,
+        "within the limit: {relaid:?}"
     );
     assert!(
         whole.particles.radius != start.particles.radius,
