@@ -368,9 +368,8 @@ fn a_list_split_into_chunks_gives_the_same_run_bit_for_bit_and_relayouts_when_fu
     };
     let (whole, one, _, _, _) = run(None);
     assert_eq!(one.chunks, 1);
-    let per_particle =
-        (start.neighbours.entries.len() as f64 * 1.25).max(12.0 * n as f64) / n as f64;
-    let limit = (100.0 * per_particle) as u64 * entry;
+    // The unsplit list's room a particle (the engine's growth and minimum), for 100 of them.
+    let limit = one.capacity as u64 * 100 / n as u64 * entry;
     let (chunked, four, tight, relaid, bytes) = run(Some(limit));
     eprintln!(
         "uploaded {four:?}, made tight {tight:?}, after compaction {relaid:?}, {bytes} bytes"
