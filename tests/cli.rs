@@ -352,21 +352,35 @@ fn swell_from_an_ejected_tablet_file_swells_it_without_bursting() {
 #[test]
 fn a_tablet_too_big_for_the_gpu_bindings_is_refused_before_anything_is_allocated() {
     let Some(gpu) = common::gpu() else { return };
+    use tabletdem::engine::memory::{available_system_memory, cpu_estimate, gpu_unsplit_bytes};
     let limit = gpu.limits.max_storage_buffer_binding_size;
-    // Twice the particles whose wall histories (the largest buffer not split) the largest
-    // binding holds.
-    let n = 2 * limit / tabletdem::engine::memory::gpu_unsplit_bytes(1);
     drop(gpu);
+    // A tenth more particles than the wall histories (the largest buffer not split) of the
+    // largest binding hold.
+    let n = limit / gpu_unsplit_bytes(1) * 11 / 10;
+    // `run` checks the host's memory first (both engines keep the state there): under a
+    // large binding (NVIDIA: 4 GiB, ~49 M particles, ~160 GiB of host state) that refusal
+    // comes first, and is the one to expect.
+    let host_refuses = available_system_memory()
+        .is_some_and(|available| cpu_estimate(n as usize).total() > available);
+    if host_refuses {
+        eprintln!(
+            "note: {n} particles exceed this host's memory before the GPU's binding limit: \
+             checking the host's refusal instead"
+        );
+    }
     let dir = tempfile::tempdir().unwrap();
     let config = GOOD
         .replace("count = 50", &format!("count = {n}"))
         .replace("radius_m = 0.3e-3", "radius_m = 0.02");
     let (code, stderr) = compact(dir.path(), &config, &["--backend", "gpu"]);
     assert_eq!(code, 2, "{stderr}");
-    assert!(
-        stderr.contains("formulation particle count") && stderr.contains("largest storage binding"),
-        "{stderr}"
-    );
+    let refused = if host_refuses {
+        stderr.contains("particles, the CPU has")
+    } else {
+        stderr.contains("formulation particle count") && stderr.contains("largest storage binding")
+    };
+    assert!(refused, "{stderr}");
 }
 
 #[test]
