@@ -4,15 +4,22 @@
 # everything written under $OUT. Run from the repository root, e.g. through the device
 # tool with `carry: [".gl", "dist"]`:
 #
-#   bash scripts/device-check.sh
+#   bash scripts/device-check.sh            # GPU tests, ladder, full-size (~9 min)
+#   bash scripts/device-check.sh recovery   # issue 6's recovery test (~4 min): a second call
 #
+# (one device call runs 10 minutes at most, hence the two parts).
 # It uses dist/tabletdem (and dist/tests/*, test executables built here with
 # `cargo test --release --no-run`) when there is no cargo on the machine. Vulkan's loader
 # comes from .gl/*.deb (the device README's recipe) when the machine has none.
 set -u
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
-exec > >(tee "$OUT/device-check.log") 2>&1
+PART=${1:-main}
+case "$PART" in
+    main | recovery) ;;
+    *) echo "device-check.sh: unknown part '$PART' (allowed: main, recovery)" >&2; exit 2 ;;
+esac
+exec > >(tee "$OUT/device-check-$PART.log") 2>&1
 
 if ! ldconfig -p | grep -q libvulkan && ls .gl/*.deb > /dev/null 2>&1; then
     for f in .gl/*.deb; do dpkg -x "$f" /; done
@@ -33,6 +40,19 @@ else
     TESTS=""
 fi
 "$BIN" devices
+
+if [ "$PART" = recovery ]; then
+    echo "== issue 6: synthetic recovery on the article's 10,000-sphere tablet, batched on the GPU"
+    if command -v cargo > /dev/null; then
+        timeout 300 cargo test --release --test calibrate a_profile_made_with_known \
+            -- --ignored --nocapture
+    else
+        for t in dist/tests/calibrate-*; do
+            timeout 300 "$t" a_profile_made_with_known --ignored --nocapture
+        done
+    fi
+    exit
+fi
 
 echo "== GPU tests"
 if [ -n "$TESTS" ]; then

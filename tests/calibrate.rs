@@ -2,6 +2,8 @@
 //! anything runs or is written; a tiny tablet calibrates end to end and writes outputs that
 //! parse; the synthetic-recovery test of issue 6.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -285,53 +287,22 @@ fn a_profile_calibrates_end_to_end_and_every_output_parses() {
     }
 }
 
-/// A profile made by tabletdem itself with k1 = 8,000 and kp = 110,000 N/m (300 PH101
-/// spheres, quasi-static: punch 0.25 m/s with mass scaling 100) is calibrated from the
-/// defaults (10,000 and 140,000) on the same packing: k1 within 10%, kp within 5% (issue 6).
-/// The CPU engine is deterministic, so this is one fixed outcome, not a sample. It takes
-/// 24 candidates, 3.5 minutes on 2 cores.
-///
-/// Ignored because it fails, for a reason no search can remove at this size
-/// (docs/calibration.md): kp moves this tablet's final porosity by only 0.002 per 5%, while
-/// the truth tablet's own chaotic scatter (a change of k1 in the last bit) is 0.005, i.e.
-/// 14% of kp, and k1 inherits the truth profile's scatter too (+5 to +7%), which the final
-/// porosity turns into 2.7 times as much error in kp. Today: k1 = 8,564 (+7.1%),
-/// kp = 119,865 N/m (+9.0%). Issue 6 stays open on it.
-#[test]
-#[ignore = "issue 6: kp comes back +9% (the bound is 5%); a 300-sphere tablet's final \
-            porosity is too noisy for kp (docs/calibration.md); run with --ignored"]
-fn a_profile_made_with_known_stiffnesses_gives_them_back() {
-    use tabletdem::config::Config;
-    use tabletdem::engine::Device;
+/// Issue 6's synthetic recovery on `count` PH101 spheres in a die of `radius_m` at 100 MPa
+/// (`common::small_tablet`: quasi-static, punch 0.25 m/s with mass scaling 100, dt 1e-7 s):
+/// a profile made with k1 = 8,000 and kp = 110,000 N/m is calibrated from the defaults
+/// (10,000 and 140,000) on the same packing. Prints every candidate; returns the fitted
+/// (k1, kp).
+fn recover(count: u64, radius_m: f64, device: &tabletdem::engine::Device) -> (f64, f64) {
     use tabletdem::io::profile::{MeasuredProfile, ProfileAxis};
     use tabletdem::protocol::calibrate::{calibrate, loading_curve, with_stiffness, Goal};
     use tabletdem::protocol::compaction::compact;
     use tabletdem::protocol::packing::generate_packing;
 
-    let config = Config::from_toml(
-        r#"
-        name = "recovery"
-        [formulation]
-        components = [{ material = "PH101", count = 300 }]
-        [die]
-        radius_m = 0.3e-3
-        [compaction]
-        mean_speed_m_per_s = 0.25
-        target_pressure_mpa = 100
-        [numerics]
-        dt_s = 1e-7
-        mass_scaling = 100
-        output_interval_s = 2e-5
-        [analysis]
-        enabled = false
-        "#,
-        "recovery",
-    )
-    .unwrap();
-    let setup = config.validate().unwrap();
-    let (packing, _) = generate_packing(&setup, &Device::Cpu, false).unwrap();
+    let setup = common::small_tablet(count, 1e3 * radius_m, 100.0);
+    let config = setup.config.clone();
+    let (packing, _) = generate_packing(&setup, device, false).unwrap();
     let truth = with_stiffness(&config, 8_000.0, 110_000.0).unwrap();
-    let measured = compact(&truth, packing.clone(), &Device::Cpu, false).unwrap();
+    let measured = compact(&truth, packing.clone(), device, false).unwrap();
     let curve = loading_curve(&measured.series, ProfileAxis::Time);
     let profile = MeasuredProfile {
         axis: ProfileAxis::Time,
@@ -342,7 +313,7 @@ fn a_profile_made_with_known_stiffnesses_gives_them_back() {
         profile,
         final_porosity: measured.summary.after_ejection.porosity,
     };
-    let cal = calibrate(&config, &packing, &Device::Cpu, &goal).unwrap();
+    let cal = calibrate(&config, &packing, device, &goal).unwrap();
     eprintln!(
         "recovered from {} candidates: {}",
         cal.candidates.len(),
@@ -354,14 +325,30 @@ fn a_profile_made_with_known_stiffnesses_gives_them_back() {
             c.stage, c.k1_n_per_m, c.kp_n_per_m, c.rmse, c.final_porosity
         );
     }
-    assert!(
-        (cal.k1_n_per_m / 8_000.0 - 1.0).abs() <= 0.10,
-        "k1 = {}",
-        cal.k1_n_per_m
-    );
-    assert!(
-        (cal.kp_n_per_m / 110_000.0 - 1.0).abs() <= 0.05,
-        "kp = {}",
-        cal.kp_n_per_m
-    );
+    (cal.k1_n_per_m, cal.kp_n_per_m)
+}
+
+/// Issue 6's test: the recovery within 10% (k1) and 5% (kp), on the article's reduced
+/// tablet (10,000 spheres in its 1 mm die: SPEC §13), on the GPU, batched.
+///
+/// Why this size (docs/calibration.md, "Recovering known parameters"): in the 0.3 mm die
+/// (300 spheres) the final porosity hardly depends on kp (the die-wall layer dominates)
+/// and scatters by 0.005–0.008 between tablets that differ in the last bit of k1. Wider
+/// dies at the same 0.4 mm thickness make kp matter 1.2–2.7 times as much, but one tablet
+/// still scatters by up to 0.009, mostly, it seems, through its measured top surface: kp
+/// came back +0.0%, −9.6%, +2.5% (1,200 spheres, seeds 1–3) and +4.6%, −2.8% (2,400,
+/// seeds 1–2). A pass that depends on the seed is no test. The article's tablet is three
+/// times as thick; whether that is enough is what this test will show. It is hours on 2
+/// CPU cores, a day on lavapipe, minutes batched on a GPU: `bash scripts/device-check.sh
+/// recovery` runs it.
+#[test]
+#[ignore = "issue 6, a GPU job: 10,000 spheres, a few minutes on a GPU, a day on lavapipe; \
+            `bash scripts/device-check.sh recovery` runs it"]
+fn a_profile_made_with_known_stiffnesses_gives_them_back() {
+    let Some(gpu) = common::gpu_device() else {
+        return;
+    };
+    let (k1, kp) = recover(10_000, 1.0e-3, &gpu);
+    assert!((k1 / 8_000.0 - 1.0).abs() <= 0.10, "k1 = {k1}");
+    assert!((kp / 110_000.0 - 1.0).abs() <= 0.05, "kp = {kp}");
 }
