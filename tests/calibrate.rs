@@ -337,10 +337,11 @@ fn recover(count: u64, radius_m: f64, device: &tabletdem::engine::Device) -> (f6
 /// dies at the same 0.4 mm thickness make kp matter 1.2–2.7 times as much, but one tablet
 /// still scatters by up to 0.009, mostly, it seems, through its measured top surface: kp
 /// came back +0.0%, −9.6%, +2.5% (1,200 spheres, seeds 1–3) and +4.6%, −2.8% (2,400,
-/// seeds 1–2). A pass that depends on the seed is no test. The article's tablet is three
-/// times as thick; whether that is enough is what this test will show. It is hours on 2
-/// CPU cores, a day on lavapipe, minutes batched on a GPU: `bash scripts/device-check.sh
-/// recovery` runs it.
+/// seeds 1–2), and +7.4% on a twice-as-thick 2,400-sphere tablet (k1 +3.1% moved it). A
+/// pass that depends on the seed is no test. The article's tablet is three times as thick
+/// with four times the spheres; whether that is enough is what this test will show. It is
+/// hours on 2 CPU cores, a day on lavapipe, minutes batched on a GPU: `bash
+/// scripts/device-check.sh recovery` runs it.
 #[test]
 #[ignore = "issue 6, a GPU job: 10,000 spheres, a few minutes on a GPU, a day on lavapipe; \
             `bash scripts/device-check.sh recovery` runs it"]
