@@ -287,18 +287,18 @@ fn a_profile_calibrates_end_to_end_and_every_output_parses() {
     }
 }
 
-/// Issue 6's synthetic recovery on `count` PH101 spheres in a die of `radius_m` at 100 MPa
+/// Issue 6's synthetic recovery on `count` PH101 spheres in a die of `radius_mm` at 100 MPa
 /// (`common::small_tablet`: quasi-static, punch 0.25 m/s with mass scaling 100, dt 1e-7 s):
 /// a profile made with k1 = 8,000 and kp = 110,000 N/m is calibrated from the defaults
 /// (10,000 and 140,000) on the same packing. Prints every candidate; returns the fitted
 /// (k1, kp).
-fn recover(count: u64, radius_m: f64, device: &tabletdem::engine::Device) -> (f64, f64) {
+fn recover(count: u64, radius_mm: f64, device: &tabletdem::engine::Device) -> (f64, f64) {
     use tabletdem::io::profile::{MeasuredProfile, ProfileAxis};
     use tabletdem::protocol::calibrate::{calibrate, loading_curve, with_stiffness, Goal};
     use tabletdem::protocol::compaction::compact;
     use tabletdem::protocol::packing::generate_packing;
 
-    let setup = common::small_tablet(count, 1e3 * radius_m, 100.0);
+    let setup = common::small_tablet(count, radius_mm, 100.0);
     let config = setup.config.clone();
     let (packing, _) = generate_packing(&setup, device, false).unwrap();
     let truth = with_stiffness(&config, 8_000.0, 110_000.0).unwrap();
@@ -349,7 +349,7 @@ fn a_profile_made_with_known_stiffnesses_gives_them_back() {
     let Some(gpu) = common::gpu_device() else {
         return;
     };
-    let (k1, kp) = recover(10_000, 1.0e-3, &gpu);
+    let (k1, kp) = recover(10_000, 1.0, &gpu);
     assert!((k1 / 8_000.0 - 1.0).abs() <= 0.10, "k1 = {k1}");
     assert!((kp / 110_000.0 - 1.0).abs() <= 0.05, "kp = {kp}");
 }

@@ -352,7 +352,7 @@ fn swell_from_an_ejected_tablet_file_swells_it_without_bursting() {
 #[test]
 fn a_tablet_too_big_for_the_gpu_bindings_is_refused_before_anything_is_allocated() {
     let Some(gpu) = common::gpu() else { return };
-    use tabletdem::engine::memory::{available_system_memory, cpu_estimate, gpu_unsplit_bytes};
+    use tabletdem::engine::memory::{available_system_memory, check_fits, gpu_unsplit_bytes};
     let limit = gpu.limits.max_storage_buffer_binding_size;
     drop(gpu);
     // A tenth more particles than the wall histories (the largest buffer not split) of the
@@ -362,7 +362,7 @@ fn a_tablet_too_big_for_the_gpu_bindings_is_refused_before_anything_is_allocated
     // large binding (NVIDIA: 4 GiB, ~49 M particles, ~160 GiB of host state) that refusal
     // comes first, and is the one to expect.
     let host_refuses = available_system_memory()
-        .is_some_and(|available| cpu_estimate(n as usize).total() > available);
+        .is_some_and(|available| check_fits(n as usize, available, "CPU").is_err());
     if host_refuses {
         eprintln!(
             "note: {n} particles exceed this host's memory before the GPU's binding limit: \
