@@ -37,6 +37,9 @@ fn forces(@builtin(global_invocation_id) gid: vec3<u32>) {
     let id_i = info[i].x;
     var f = vec3<f32>(0.0, 0.0, params.gravity_z * vel[i].w);
     var t = vec3<f32>(0.0);
+    // Σ |contact force| over the particle's contacts: force.w, the scale of the reduce
+    // stage's force balance.
+    var contact_sum = 0.0;
     for (var k = offsets[s]; k < offsets[s + 1u]; k = k + 1u) {
         var e = entries[k];
         let j = e.partner;
@@ -63,6 +66,7 @@ fn forces(@builtin(global_invocation_id) gid: vec3<u32>) {
         let p = pairs[info[a].y * params.n_materials + info[b].y];
         let c = pair_contact(rel, overlap, body(a), body(b), p, &e, params.dt, params.contact_point);
         entries[k] = e;
+        contact_sum = contact_sum + length(c.force_a);
         if (i_is_a) {
             f = f + c.force_a;
             t = t + c.torque_a;
@@ -90,11 +94,12 @@ fn forces(@builtin(global_invocation_id) gid: vec3<u32>) {
             let c = wall_contact(o.w, o.xyz, own, wv, wall_pairs[info[i].y], params.wall_law, &e, params.dt, params.contact_point);
             f = f + c.force;
             t = t + c.torque;
+            contact_sum = contact_sum + length(c.force);
             reaction = -c.force;
         }
         wall_hist[3u * i + w] = e;
         wall_force[3u * i + w] = vec4<f32>(reaction, 0.0);
     }
-    force[i] = vec4<f32>(f, 0.0);
+    force[i] = vec4<f32>(f, contact_sum);
     torque[i] = vec4<f32>(t, 0.0);
 }

@@ -1,9 +1,11 @@
-// Stage 5, reduce: wall forces, wall contact counts, the die's radial force and the largest
-// displacement since the last neighbour build, in two passes with a fixed summation order
+// Stage 5, reduce: wall forces, wall contact counts, the die's radial force, the largest
+// displacement since the last neighbour build and the force balance (Σ |net force|,
+// Σ |contact force| from force.w), in two passes with a fixed summation order
 // (per-workgroup tree, then one workgroup over the partials): deterministic, no float
 // atomics. In a batch each tablet is reduced on its own: its workgroups cover only its
 // particles, in the order of the tablet run alone, and reduce_final runs one workgroup per
-// tablet. The twin of engine::cpu::reduce and max_displacement. Needs types.wgsl.
+// tablet. The twin of engine::cpu::reduce, max_displacement and
+// force_balance. Needs types.wgsl.
 
 @group(0) @binding(0) var<uniform> params: StepParams;
 @group(0) @binding(1) var<storage, read> wall_force: array<vec4<f32>>;
@@ -14,6 +16,7 @@
 @group(0) @binding(6) var<storage, read_write> partials: array<Reduction>;
 @group(0) @binding(7) var<storage, read_write> result: array<Reduction>;
 @group(0) @binding(8) var<storage, read> tablets: array<TabletRange>;
+@group(0) @binding(9) var<storage, read> force: array<vec4<f32>>;
 
 var<workgroup> scratch: array<Reduction, 64>;
 
@@ -26,8 +29,8 @@ fn combine(a: Reduction, b: Reduction) -> Reduction {
         array<vec4<f32>, 3>(a.wall[0] + b.wall[0], a.wall[1] + b.wall[1], a.wall[2] + b.wall[2]),
         a.die_radial + b.die_radial,
         max(a.max_displacement, b.max_displacement),
-        0.0,
-        0.0,
+        a.net_force + b.net_force,
+        a.contact_force + b.contact_force,
     );
 }
 
@@ -68,6 +71,8 @@ fn reduce_partials(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgr
         r.die_radial = sqrt(dot(radial, radial));
         let d = (pos_hi[i].xyz - ref_hi[i].xyz) + (pos_lo[i].xyz - ref_lo[i].xyz);
         r.max_displacement = length(d) + abs(pos_hi[i].w - ref_hi[i].w);
+        r.net_force = length(force[i].xyz);
+        r.contact_force = force[i].w;
     }
     scratch[lid.x] = r;
     tree(lid.x);

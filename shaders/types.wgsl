@@ -91,8 +91,9 @@ struct Reduction {
     wall: array<vec4<f32>, 3>,
     die_radial: f32,
     max_displacement: f32,
-    _pad0: f32,
-    _pad1: f32,
+    // The force balance (engine::state::ForceBalance): Σ |net force| and Σ |contact force|.
+    net_force: f32,
+    contact_force: f32,
 }
 
 // The cell grid of the bin stage (mirrors engine::gpu::layout::GpuGrid). Positions outside

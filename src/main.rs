@@ -59,6 +59,12 @@ enum Command {
         #[command(flatten)]
         common: CommonArgs,
     },
+    /// Run a config once per value (or per combination of values) of some keys, in
+    /// parallel on the CPU (one after the other on a GPU), and write one table (sweep.csv,
+    /// sweep.md) of every run's summary numbers with overlay plots. `--slurm` writes a job
+    /// array instead; `--task DIR` runs one of its combinations, `--collect DIR` builds the
+    /// table from the runs that have finished.
+    Sweep(SweepArgs),
     /// Pack, compact, unload and eject a tablet.
     Compact {
         /// Configuration file (TOML).
@@ -101,9 +107,9 @@ enum Command {
     /// tabletdem-calibrated k1/kp, compared with Table 8 and Fig. 6 in reproduction.md
     /// and reproduction.json.
     Reproduce {
-        /// Size of the tablets: tiny (a smoke test), reduced (2,000 spheres; the whole study
-        /// with the calibration took 40 min on 2 CPU cores) or full (the article's tablet,
-        /// a GPU job).
+        /// Size of the tablets: tiny (a smoke test), reduced (2,000 spheres; with converged
+        /// disintegrations about 7 h on 2 CPU cores, extrapolated: a GPU job) or full (the
+        /// article's tablet, a GPU job).
         #[arg(long, value_enum, default_value_t = Scale::Reduced)]
         scale: Scale,
         /// Formulations to run, comma-separated (default: all six); the calibration always
@@ -227,6 +233,45 @@ struct RunArgs {
     common: CommonArgs,
 }
 
+/// The arguments of `tabletdem sweep`.
+#[derive(Args)]
+struct SweepArgs {
+    /// Configuration file (TOML; default: the embedded quick-start).
+    #[arg(required_unless_present_any = ["task", "collect"])]
+    config: Option<PathBuf>,
+    /// KEY=V1,V2,…: a dotted config key (e.g. swelling.relax_unbalanced_force) and its
+    /// values in TOML syntax; repeat for more keys (every combination runs).
+    #[arg(long = "set", value_name = "KEY=V1,V2,…", value_parser = parse_set)]
+    sets: Vec<(String, Vec<String>)>,
+    /// Disintegration of this ejected tablet (a packing CSV) only, as `swell --from`.
+    #[arg(long)]
+    from: Option<PathBuf>,
+    /// Sweep directory (default: runs/sweep-NAME-UNIXTIME).
+    #[arg(long)]
+    output: Option<PathBuf>,
+    /// Write into an existing, non-empty sweep directory.
+    #[arg(long)]
+    force: bool,
+    /// Write the plan and a Slurm job-array script (sweep.sbatch) instead of running.
+    #[arg(long)]
+    slurm: bool,
+    /// Run one combination of the sweep planned in DIR (an array task).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "collect", "slurm"])]
+    task: Option<PathBuf>,
+    /// With --task: the combination (default: $SLURM_ARRAY_TASK_ID).
+    #[arg(long, requires = "task")]
+    index: Option<usize>,
+    /// Build the table and plots of sweep directory DIR from its finished runs.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "slurm"])]
+    collect: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Engine for the runs: `auto`, `gpu` or `cpu` (CPU runs go in parallel).
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+}
+
 /// Engines of `tabletdem bench`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum BenchEngines {
@@ -348,6 +393,10 @@ fn print_summary(s: &RunSummary, dir: &Path) {
 
 fn execute(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Sweep(args) => {
+            threads(args.threads)?;
+            sweep_command(args)
+        }
         Command::Bench {
             config,
             particles,
@@ -460,15 +509,24 @@ fn execute(cli: Cli) -> Result<()> {
             match &setup.swelling {
                 Ok(w) => println!(
                     "  swelling: front y = {}·t^{} mm, dt = {:e} s = {:.3}·tc, mass scaling {}, \
-                     time scaling {}, {} steps per {} s update",
+                     update every {} s, {}",
                     w.front.a_mm,
                     w.front.b,
                     w.dt_s,
                     w.dt_s / w.tc_s,
                     w.mass_scaling,
-                    w.time_scaling,
-                    w.steps_per_update,
-                    w.update_interval_s
+                    w.update_interval_s,
+                    match w.coupling {
+                        tabletdem::config::Coupling::Equilibrium(r) => format!(
+                            "equilibrium coupling: relaxed to Σ|F_net|/Σ|F_contact| ≤ {} \
+                             (checked every {} steps, at most {} steps an update)",
+                            r.unbalanced_force, r.check_steps, r.max_steps
+                        ),
+                        tabletdem::config::Coupling::TimeScaled { steps_per_update } => format!(
+                            "time scaling {}: {steps_per_update} steps an update",
+                            w.time_scaling
+                        ),
+                    }
                 ),
                 Err(why) => println!("  swelling: not runnable ({why})"),
             }
@@ -718,6 +776,123 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+fn sweep_command(a: SweepArgs) -> Result<()> {
+    use tabletdem::protocol::sweep::{self, SweepPlan};
+    if let Some(dir) = a.collect {
+        let t = sweep::collect(&dir)?;
+        print_sweep(&dir, &t);
+        return Ok(());
+    }
+    if let Some(dir) = a.task {
+        let index = match a.index {
+            Some(i) => i,
+            None => {
+                let v = std::env::var("SLURM_ARRAY_TASK_ID").map_err(|_| {
+                    Error::invalid(
+                        "--index",
+                        "unset",
+                        "a combination index, or SLURM_ARRAY_TASK_ID set by an array job",
+                    )
+                })?;
+                v.trim()
+                    .parse()
+                    .map_err(|_| Error::invalid("SLURM_ARRAY_TASK_ID", &v, "a whole number"))?
+            }
+        };
+        let plan = SweepPlan::read(&dir)?;
+        let out = sweep::run_task(&dir, &plan, index, a.backend)?;
+        println!("sweep run {index} → {}", out.display());
+        return Ok(());
+    }
+    let (text, origin) = match &a.config {
+        Some(p) => (
+            tabletdem::io::read_text(p, "read")?,
+            p.display().to_string(),
+        ),
+        None => (
+            tabletdem::config::QUICKSTART_TOML.to_string(),
+            "quickstart.toml".to_string(),
+        ),
+    };
+    if a.sets.is_empty() {
+        return Err(Error::invalid(
+            "--set",
+            "missing",
+            "at least one KEY=V1,V2,… to sweep",
+        ));
+    }
+    let from = match a.from {
+        Some(f) => Some(std::fs::canonicalize(&f).map_err(|e| Error::io("open", &f, e))?),
+        None => None,
+    };
+    let plan = SweepPlan::new(&text, &origin, &a.sets, from)?;
+    let name = plan.setup(0)?.config.name;
+    let dir = a
+        .output
+        .unwrap_or_else(|| default_output(&format!("sweep-{name}")));
+    plan.write(&dir, a.force)?;
+    if a.slurm {
+        let dir = std::fs::canonicalize(&dir).map_err(|e| Error::io("open", &dir, e))?;
+        let exe =
+            std::env::current_exe().map_err(|e| Error::io("find", Path::new("tabletdem"), e))?;
+        let script = sweep::write_slurm_script(&dir, &plan, &exe, a.backend)?;
+        println!(
+            "{} runs planned in {}: submit with `sbatch {}`, then `tabletdem sweep --collect {}`",
+            plan.runs.len(),
+            dir.display(),
+            script.display(),
+            dir.display()
+        );
+        return Ok(());
+    }
+    eprintln!("sweep: {} runs into {}", plan.runs.len(), dir.display());
+    let results = sweep::run_all(&dir, &plan, a.backend);
+    let t = sweep::collect(&dir)?;
+    print_sweep(&dir, &t);
+    let failed: Vec<String> = results
+        .into_iter()
+        .filter_map(|(name, r)| r.err().map(|e| format!("{name}: {e}")))
+        .collect();
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::Run(format!(
+            "{} of {} sweep runs failed (the table holds the others):\n  {}",
+            failed.len(),
+            plan.runs.len(),
+            failed.join("\n  ")
+        )))
+    }
+}
+
+fn print_sweep(dir: &Path, t: &tabletdem::protocol::sweep::SweepTable) {
+    println!(
+        "sweep: {} runs in the table → {}, {}",
+        t.table.rows.len(),
+        dir.join("sweep.csv").display(),
+        dir.join("sweep.md").display()
+    );
+    if !t.missing.is_empty() {
+        println!("  not finished: {}", t.missing.join(", "));
+    }
+}
+
+/// `KEY=V1,V2,…` (`sweep --set`).
+fn parse_set(s: &str) -> std::result::Result<(String, Vec<String>), String> {
+    let (key, values) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?} is not KEY=V1,V2,… (a config key and its values)"))?;
+    let key = key.trim();
+    if key.is_empty() {
+        return Err(format!("{s:?} has no key before '='"));
+    }
+    let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
+    if values.iter().any(String::is_empty) {
+        return Err(format!("{s:?}: a value is empty (KEY=V1,V2,…)"));
+    }
+    Ok((key.to_string(), values))
 }
 
 /// `K1:KP` in N/m (`--calibrated`).

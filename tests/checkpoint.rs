@@ -40,6 +40,7 @@ time_scaling = 1000
 output_interval_s = 2e-5
 seed = 1
 [swelling]
+coupling = "time_scaled"
 front = { preset = "ph101_eps22" }
 dt_s = 1e-6
 mass_scaling = 1e4
@@ -322,10 +323,10 @@ fn corrupted_truncated_and_foreign_checkpoints_are_refused_with_their_message() 
             "version",
             {
                 let mut b = good.clone();
-                b[8..12].copy_from_slice(&2u32.to_le_bytes());
+                b[8..12].copy_from_slice(&1u32.to_le_bytes());
                 b
             },
-            "format version 2",
+            "format version 1",
         ),
         (
             "garbage-payload",

@@ -301,7 +301,7 @@ fn swell_from_an_ejected_tablet_file_swells_it_without_bursting() {
             r#"{ material = "PH101", count = 200 }"#,
             0.3e-3,
             "time_scaling = 1e3",
-            "[swelling]\nfront = { preset = \"ph101_eps22\" }\noutput_interval_s = 0.5\n\
+            "[swelling]\ncoupling = \"time_scaled\"\nfront = { preset = \"ph101_eps22\" }\noutput_interval_s = 0.5\n\
              end_time_s = 3",
         ),
     )

@@ -189,6 +189,19 @@ fn whole_compaction_on_the_gpu_matches_the_cpu() {
             x.porosity,
             y.porosity
         );
+        // The half-density envelope: the comparisons' volume (docs/compaction.md), held to
+        // the same bound.
+        let (hx, hy) = (x.half_density.unwrap(), y.half_density.unwrap());
+        eprintln!(
+            "{label}: porosity {:.4} vs {:.4} (r99/top), {:.4} vs {:.4} (half density)",
+            x.porosity, y.porosity, hx.porosity, hy.porosity
+        );
+        assert!(
+            (hx.porosity - hy.porosity).abs() <= 0.005,
+            "half-density porosity {label}: {} vs {}",
+            hx.porosity,
+            hy.porosity
+        );
     }
 }
 

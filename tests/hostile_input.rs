@@ -532,7 +532,7 @@ fn quickstart_with(section: &str, old: &str, new: &str) -> String {
 
 #[test]
 fn huge_and_negative_counts_are_refused_with_the_field_and_limit() {
-    let old = "count = 2000";
+    let old = "count = 300";
     // 10¹² spheres: refused before anything is drawn or allocated.
     let e = invalid_field(&quickstart_with(
         "formulation",
@@ -548,7 +548,7 @@ fn huge_and_negative_counts_are_refused_with_the_field_and_limit() {
     assert!(e.contains("count"), "{e}");
     // Counts whose sum overflows u64.
     let text = QUICKSTART.replacen(
-        "components = [{ material = \"PH101\", count = 2000 }]",
+        "components = [{ material = \"PH101\", count = 300 }]",
         "components = [{ material = \"PH101\", count = 18446744073709551615 },
                        { material = \"CCS\", count = 18446744073709551615 }]",
         1,
@@ -557,7 +557,7 @@ fn huge_and_negative_counts_are_refused_with_the_field_and_limit() {
     assert!(e.contains("count") && e.contains("100000000"), "{e}");
     // A total larger than the limit with mass fractions.
     let text = QUICKSTART.replacen(
-        "components = [{ material = \"PH101\", count = 2000 }]",
+        "components = [{ material = \"PH101\", count = 300 }]",
         "total_particles = 18446744073709551615
          components = [{ material = \"PH101\", mass_fraction = 0.5 },
                        { material = \"CCS\", mass_fraction = 0.5 }]",
@@ -575,7 +575,7 @@ fn a_die_too_large_for_the_porosity_voxels_is_refused() {
     // A 1 m die measured in 2 µm voxels: 10¹¹ voxels a layer.
     let e = invalid_field(&quickstart_with(
         "die",
-        "radius_m = 0.585e-3",
+        "radius_m = 0.3106e-3",
         "radius_m = 1.0",
     ));
     assert!(e.contains("numerics.porosity_voxel_m"), "{e}");
@@ -584,7 +584,7 @@ fn a_die_too_large_for_the_porosity_voxels_is_refused() {
 
 #[test]
 fn spheres_larger_than_the_die_are_refused() {
-    let text = quickstart_with("die", "radius_m = 0.585e-3", "radius_m = 50e-6");
+    let text = quickstart_with("die", "radius_m = 0.3106e-3", "radius_m = 50e-6");
     let e = invalid_field(&text);
     assert!(
         e.contains("die.radius_m = 0.00005") && e.contains("6.75e-5"),

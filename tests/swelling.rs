@@ -18,7 +18,7 @@ fn setup(material: &str, front: &str, end: f64) -> Setup {
         0.3e-3,
         "time_scaling = 1e3",
         &format!(
-            "[swelling]\nfront = {front}\nupdate_interval_s = 0.1\n\
+            "[swelling]\ncoupling = \"time_scaled\"\nfront = {front}\nupdate_interval_s = 0.1\n\
              output_interval_s = 0.5\nend_time_s = {end}\n[analysis]\nenabled = false"
         ),
     ))

@@ -1,6 +1,7 @@
 //! Diagnostics that only read the state: voxel porosity (SPEC §10.1) and tablet dimensions.
 
 pub mod clusters;
+pub mod envelope;
 pub mod height;
 pub mod maps;
 pub mod pores;

@@ -403,6 +403,34 @@ pub struct SwellingSpec {
     /// Break-up: the first output at which the largest contact cluster holds less than this
     /// fraction of the tablet's mass.
     pub breakup_cluster_fraction: f64,
+    /// How the mechanics follow the swelling between two updates (SPEC §9.1).
+    pub coupling: CouplingKind,
+    /// Equilibrium coupling: the tablet has relaxed once Σ|net force| / Σ|contact force|
+    /// is at or below this.
+    pub relax_unbalanced_force: f64,
+    /// Equilibrium coupling: background drag on every particle's velocity while the tablet
+    /// relaxes (1/s; zero at rest, so equilibria are unchanged): without it the top of a
+    /// free tablet, kicked by an update, coasts away at constant speed under no force.
+    /// Unset: [`DEFAULT_RELAX_DRAG_TIMES_TC`] / tc of the swelling stage, so that the
+    /// drag keeps its effect on the dynamics whatever the mass scaling.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub relax_drag_rate_per_s: Option<f64>,
+    /// Equilibrium coupling: steps between two checks of the force balance.
+    pub relax_check_steps: u64,
+    /// Equilibrium coupling: at most this many steps after one update (the article's 10⁵
+    /// steps of one update); every update that reaches it is counted in the outputs.
+    pub relax_max_steps: u64,
+}
+
+/// The coupling of the swelling clock and the mechanics (SPEC §9.1).
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum CouplingKind {
+    /// After each update the tablet is stepped until it is at mechanical equilibrium (the
+    /// quasi-static limit: water uptake is ~10⁶ times slower than the tablet's response).
+    Equilibrium,
+    /// Each update interval is a fixed simulated time, Δtu / `numerics.time_scaling`.
+    TimeScaled,
 }
 
 impl Default for SwellingSpec {
@@ -417,6 +445,64 @@ impl Default for SwellingSpec {
             end_time_s: 60.0,
             water_density_kg_per_m3: 1000.0,
             breakup_cluster_fraction: 0.5,
+            coupling: CouplingKind::Equilibrium,
+            relax_unbalanced_force: DEFAULT_RELAX_UNBALANCED_FORCE,
+            relax_drag_rate_per_s: None,
+            relax_check_steps: DEFAULT_RELAX_CHECK_STEPS,
+            relax_max_steps: DEFAULT_RELAX_MAX_STEPS,
+        }
+    }
+}
+
+/// The equilibrium coupling's default threshold on Σ|net force| / Σ|contact force|, from
+/// the convergence study of docs/validation.md ("Disintegration scalings").
+pub const DEFAULT_RELAX_UNBALANCED_FORCE: f64 = 1e-5;
+/// The convergence study's step between settings: the next finer threshold is the
+/// default's divided by this.
+pub const RELAX_STUDY_REFINEMENT: f64 = 3.0;
+/// The equilibrium coupling's default drag rate times the swelling stage's critical step
+/// tc (dimensionless), from the same study: 5,000 1/s for the quick-start's tc = 7.25 µs.
+pub const DEFAULT_RELAX_DRAG_TIMES_TC: f64 = 0.036;
+/// Steps between two checks of the force balance.
+pub const DEFAULT_RELAX_CHECK_STEPS: u64 = 100;
+/// The article's steps between two updates (10⁵ steps of 1e-6 s): equilibrium never costs
+/// more than the article's own protocol.
+pub const DEFAULT_RELAX_MAX_STEPS: u64 = 100_000;
+
+/// The resolved coupling of the swelling stage.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub enum Coupling {
+    /// Step after each update until the force balance holds (see [`Relaxation`]).
+    Equilibrium(Relaxation),
+    /// A fixed number of steps per update.
+    TimeScaled { steps_per_update: u64 },
+}
+
+/// When a tablet counts as relaxed after an update (the equilibrium coupling).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Relaxation {
+    /// Relaxed once Σ|net force| / Σ|contact force| ≤ this.
+    pub unbalanced_force: f64,
+    /// Drag on every particle's velocity during the disintegration (1/s).
+    pub drag_rate_per_s: f64,
+    pub check_steps: u64,
+    pub max_steps: u64,
+}
+
+impl Coupling {
+    /// `"equilibrium"` or `"time_scaled"`, as in the config.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Coupling::Equilibrium(_) => "equilibrium",
+            Coupling::TimeScaled { .. } => "time_scaled",
+        }
+    }
+
+    /// The most steps one update may take.
+    pub fn max_steps_per_update(&self) -> u64 {
+        match self {
+            Coupling::Equilibrium(r) => r.max_steps,
+            Coupling::TimeScaled { steps_per_update } => *steps_per_update,
         }
     }
 }
@@ -428,8 +514,8 @@ pub struct SwellingSetup {
     pub dt_s: f64,
     pub mass_scaling: f64,
     pub time_scaling: f64,
-    /// Simulated steps per swelling update.
-    pub steps_per_update: u64,
+    /// How the mechanics follow each update.
+    pub coupling: Coupling,
     /// Updates per output.
     pub updates_per_output: u64,
     pub update_interval_s: f64,
@@ -821,31 +907,110 @@ impl Config {
                 ),
             ));
         }
-        let sim_update = sw.update_interval_s / n.time_scaling;
-        let steps_per_update = (sim_update / dt).round() as u64;
-        if steps_per_update < 1 {
-            return Err(Error::invalid(
-                "swelling.update_interval_s",
-                sw.update_interval_s,
-                format!(
-                    "is shorter than one step: at least swelling dt × numerics.time_scaling = {:e} s",
-                    dt * n.time_scaling
-                ),
-            ));
-        }
         let updates = (sw.end_time_s / sw.update_interval_s).ceil();
-        let planned = updates * steps_per_update as f64;
-        if !(planned.is_finite() && planned <= MAX_STAGE_STEPS as f64) {
-            return Err(Error::invalid(
-                "swelling.end_time_s",
-                sw.end_time_s,
-                format!(
-                    "plans {planned:.3e} steps ({updates:.3e} updates of {steps_per_update} steps of \
-                     dt = {dt:e} s at numerics.time_scaling = {}): at most {MAX_STAGE_STEPS}",
-                    n.time_scaling
-                ),
-            ));
-        }
+        let coupling = match sw.coupling {
+            CouplingKind::Equilibrium => {
+                if n.time_scaling != 1.0 {
+                    return Err(Error::invalid(
+                        "numerics.time_scaling",
+                        n.time_scaling,
+                        "applies to swelling.coupling = \"time_scaled\" only: the \
+                         equilibrium coupling (the default) relaxes the tablet after every \
+                         update instead; remove it or set swelling.coupling = \"time_scaled\"",
+                    ));
+                }
+                in_range_open(
+                    "swelling.relax_unbalanced_force",
+                    sw.relax_unbalanced_force,
+                    0.0,
+                    1.0,
+                )?;
+                if sw.relax_check_steps < 1 {
+                    return Err(Error::invalid(
+                        "swelling.relax_check_steps",
+                        sw.relax_check_steps,
+                        "at least 1",
+                    ));
+                }
+                if sw.relax_max_steps < sw.relax_check_steps {
+                    return Err(Error::invalid(
+                        "swelling.relax_max_steps",
+                        sw.relax_max_steps,
+                        format!(
+                            "at least swelling.relax_check_steps = {}",
+                            sw.relax_check_steps
+                        ),
+                    ));
+                }
+                let planned = updates * sw.relax_max_steps as f64;
+                if !(planned.is_finite() && planned <= MAX_STAGE_STEPS as f64) {
+                    return Err(Error::invalid(
+                        "swelling.relax_max_steps",
+                        sw.relax_max_steps,
+                        format!(
+                            "allows {planned:.3e} steps over {updates:.3e} updates: at most \
+                             {MAX_STAGE_STEPS}"
+                        ),
+                    ));
+                }
+                let drag = sw
+                    .relax_drag_rate_per_s
+                    .unwrap_or(DEFAULT_RELAX_DRAG_TIMES_TC / tc);
+                if !(drag.is_finite() && drag >= 0.0) {
+                    return Err(Error::invalid(
+                        "swelling.relax_drag_rate_per_s",
+                        drag,
+                        "a finite rate ≥ 0 (1/s)",
+                    ));
+                }
+                if drag * dt > 0.5 {
+                    return Err(Error::invalid(
+                        "swelling.relax_drag_rate_per_s",
+                        drag,
+                        format!(
+                            "at most 0.5 / swelling dt = {:e} 1/s (the drag must not stop a \
+                             particle within one step)",
+                            0.5 / dt
+                        ),
+                    ));
+                }
+                Coupling::Equilibrium(Relaxation {
+                    unbalanced_force: sw.relax_unbalanced_force,
+                    drag_rate_per_s: drag,
+                    check_steps: sw.relax_check_steps,
+                    max_steps: sw.relax_max_steps,
+                })
+            }
+            CouplingKind::TimeScaled => {
+                let sim_update = sw.update_interval_s / n.time_scaling;
+                let steps_per_update = (sim_update / dt).round() as u64;
+                if steps_per_update < 1 {
+                    return Err(Error::invalid(
+                        "swelling.update_interval_s",
+                        sw.update_interval_s,
+                        format!(
+                            "is shorter than one step: at least swelling dt × \
+                             numerics.time_scaling = {:e} s",
+                            dt * n.time_scaling
+                        ),
+                    ));
+                }
+                let planned = updates * steps_per_update as f64;
+                if !(planned.is_finite() && planned <= MAX_STAGE_STEPS as f64) {
+                    return Err(Error::invalid(
+                        "swelling.end_time_s",
+                        sw.end_time_s,
+                        format!(
+                            "plans {planned:.3e} steps ({updates:.3e} updates of \
+                             {steps_per_update} steps of dt = {dt:e} s at \
+                             numerics.time_scaling = {}): at most {MAX_STAGE_STEPS}",
+                            n.time_scaling
+                        ),
+                    ));
+                }
+                Coupling::TimeScaled { steps_per_update }
+            }
+        };
         let ratio = sw.output_interval_s / sw.update_interval_s;
         let updates_per_output = ratio.round() as u64;
         if updates_per_output < 1 || (ratio - updates_per_output as f64).abs() > 1e-6 * ratio {
@@ -863,17 +1028,20 @@ impl Config {
             dt_s: dt,
             mass_scaling,
             time_scaling: n.time_scaling,
-            steps_per_update,
+            coupling,
             updates_per_output,
             // The interval the steps make (the configured one unless it is not a whole
             // number of steps).
-            update_interval_s: {
-                let made = steps_per_update as f64 * dt * n.time_scaling;
-                if (made - sw.update_interval_s).abs() <= 1e-9 * sw.update_interval_s {
-                    sw.update_interval_s
-                } else {
-                    made
+            update_interval_s: match coupling {
+                Coupling::TimeScaled { steps_per_update } => {
+                    let made = steps_per_update as f64 * dt * n.time_scaling;
+                    if (made - sw.update_interval_s).abs() <= 1e-9 * sw.update_interval_s {
+                        sw.update_interval_s
+                    } else {
+                        made
+                    }
                 }
+                Coupling::Equilibrium(_) => sw.update_interval_s,
             },
             end_time_s: sw.end_time_s,
             water_density_kg_per_m3: sw.water_density_kg_per_m3,

@@ -8,7 +8,7 @@ use serde::Serialize;
 use crate::engine::control::{ControlState, PunchControl};
 use crate::engine::cpu;
 use crate::engine::gpu::{Gpu, GpuSimulation};
-use crate::engine::state::Walls;
+use crate::engine::state::{ForceBalance, Walls};
 use crate::engine::Simulation;
 use crate::error::{Error, Result};
 
@@ -166,6 +166,14 @@ impl<'d> Engine<'d> {
                 }
                 Ok(steps)
             }
+        }
+    }
+
+    /// The force balance of the last step (reduced on the engine: no state read-back).
+    pub fn force_balance(&self) -> Result<ForceBalance> {
+        match &self.gpu {
+            Some((gpu, g)) => g.force_balance(gpu),
+            None => Ok(self.sim.force_balance()),
         }
     }
 

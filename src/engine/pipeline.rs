@@ -1,7 +1,9 @@
 //! The stage order of SPEC §11 in one place: `Simulation::step` reads like the algorithm.
 
 use crate::engine::cpu::{self, CellGrid, Diagnostics, WallTotals};
-use crate::engine::state::{NeighbourList, Particles, SimParams, StepForces, Walls, NUM_WALLS};
+use crate::engine::state::{
+    ForceBalance, NeighbourList, Particles, SimParams, StepForces, Walls, NUM_WALLS,
+};
 use crate::physics::contact::ContactHistory;
 use crate::physics::params::PairTable;
 use serde::{Deserialize, Serialize};
@@ -79,6 +81,7 @@ impl Simulation {
             + held(&f.force)
             + held(&f.torque)
             + held(&f.wall_force)
+            + held(&f.contact_n)
     }
 
     /// The checkpointed part of the state.
@@ -184,6 +187,11 @@ impl Simulation {
         );
         self.time_s += self.params.dt_s;
         self.steps += 1;
+    }
+
+    /// The force balance of the last step's forces (SPEC §9.1's equilibrium criterion).
+    pub fn force_balance(&self) -> ForceBalance {
+        cpu::force_balance(&self.forces)
     }
 
     /// Diagnostics of the current state.

@@ -295,6 +295,37 @@ pub struct StepForces {
     pub torque: Vec<DVec3>,
     /// Force exerted by each particle on each wall (N).
     pub wall_force: Vec<[DVec3; NUM_WALLS]>,
+    /// Sum of the magnitudes of the contact forces on each particle, from other particles
+    /// and walls (N): the scale against which [`ForceBalance`] measures the net forces.
+    pub contact_n: Vec<f64>,
+}
+
+/// How far a state is from mechanical equilibrium: the summed magnitudes of the particles'
+/// net forces (gravity included) against the summed magnitudes of the contact forces on
+/// them. Both engines reduce it in particle order from the forces stage's output (the CPU
+/// from [`StepForces`], the GPU in the reduce stage).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct ForceBalance {
+    /// Σ over particles of |net force| (N).
+    pub net_n: f64,
+    /// Σ over particles of Σ over their contacts of |contact force| (N).
+    pub contact_n: f64,
+}
+
+impl ForceBalance {
+    /// The unbalanced-force ratio Σ|F_net| / Σ|F_contact| (dimensionless; 0 at
+    /// equilibrium). Yade's `unbalancedForce` (mean net force over mean contact force) is
+    /// this times the mean coordination number. Infinite when nothing touches and something
+    /// is pulled (a free fall), zero when nothing acts at all.
+    pub fn ratio(&self) -> f64 {
+        if self.contact_n > 0.0 {
+            self.net_n / self.contact_n
+        } else if self.net_n > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        }
+    }
 }
 
 /// Parameters that every stage reads.

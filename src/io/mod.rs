@@ -9,6 +9,7 @@ pub mod profile;
 pub mod series;
 pub mod snapshot;
 pub mod svg;
+pub mod table;
 pub mod vtu;
 
 use std::path::{Path, PathBuf};

@@ -5,10 +5,11 @@
 
 use std::f64::consts::PI;
 
-use glam::DVec2;
+use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::clusters::contact_clusters;
+use crate::analysis::envelope::half_density_envelope;
 use crate::analysis::height::{radial_extent_quantile, top_surface_height};
 use crate::analysis::porosity::{voxel_porosity, Region};
 use crate::config::{Setup, SpeedProfile};
@@ -48,6 +49,40 @@ pub struct StagePorosity {
     pub radius_m: f64,
     /// How the volume was measured.
     pub volume: String,
+    /// The same state measured in its half-density envelope (`analysis::envelope`): robust
+    /// to the few edge spheres that move the top surface and the r99 radius; `None` if not
+    /// measurable.
+    pub half_density: Option<EnvelopePorosity>,
+}
+
+/// Porosity in the half-density envelope and the envelope's dimensions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EnvelopePorosity {
+    pub porosity: f64,
+    pub height_m: f64,
+    pub radius_m: f64,
+}
+
+/// The half-density envelope of `pos`, `radius` on the punch face at `base_z_m` and the
+/// porosity in it.
+pub fn envelope_porosity(
+    pos: &[DVec3],
+    radius: &[f64],
+    base_z_m: f64,
+    voxel_m: f64,
+) -> Option<EnvelopePorosity> {
+    let e = half_density_envelope(pos, radius, base_z_m, voxel_m)?;
+    let region = Region::Cylinder {
+        center_xy: DVec2::ZERO,
+        radius_m: e.radius_m,
+        z0_m: base_z_m,
+        z1_m: base_z_m + e.height_m,
+    };
+    Some(EnvelopePorosity {
+        porosity: voxel_porosity(pos, radius, &region, voxel_m).porosity,
+        height_m: e.height_m,
+        radius_m: e.radius_m,
+    })
 }
 
 /// Summary of a compaction (SPEC §7).
@@ -195,6 +230,12 @@ pub fn stage_porosity(
             "out of die, measured top and r99",
         ][definition]
             .to_string(),
+        half_density: envelope_porosity(
+            &p.pos,
+            &p.radius,
+            sim.walls[LOWER_PUNCH].position_m,
+            voxel_m,
+        ),
     }
 }
 

@@ -8,10 +8,12 @@ use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::clusters::contact_clusters;
+use crate::analysis::envelope::{half_density_envelope, Envelope};
+use crate::analysis::height::{radial_extent_quantile, top_surface_height};
 use crate::analysis::maps::{try_porosity_maps, PorosityMaps};
 use crate::analysis::porosity::{voxel_porosity, Region};
 use crate::analysis::study::{PoreStudy, TabletState};
-use crate::config::{Setup, SwellingSetup};
+use crate::config::{Coupling, Setup, SwellingSetup};
 use crate::engine::control::ControlState;
 use crate::engine::cpu::SwellStep;
 use crate::engine::gpu::maps::porosity_maps_gpu;
@@ -25,11 +27,12 @@ use crate::physics::geometry::equivalent_radius;
 use crate::physics::luding::luding_normal_force;
 use crate::physics::swelling::{max_radius, uptake, SwellingMaterial};
 use crate::protocol::checkpoint::{Checkpoints, NoCheckpoints, Stage};
-use crate::protocol::compaction::stage_volume;
+use crate::protocol::compaction::{HEIGHT_AXIS_FRACTION, RADIUS_QUANTILE};
+use crate::protocol::equilibrium::{advance_exactly, relax, Relaxed};
 use crate::protocol::progress::Progress;
 
 /// Columns of the swelling time series.
-pub const SWELL_COLUMNS: [&str; 16] = [
+pub const SWELL_COLUMNS: [&str; 30] = [
     "t_s",
     "t_sim_s",
     "t_star",
@@ -46,7 +49,29 @@ pub const SWELL_COLUMNS: [&str; 16] = [
     "eroded_fraction",
     "clusters",
     "radius_m",
+    "eroded_count",
+    "eroded_max_distance_m",
+    "relax_steps",
+    "relax_capped",
+    "unbalanced_force",
+    "kinetic_energy_j",
+    "max_speed_m_per_s",
+    "height_hd_m",
+    "swelling_hd",
+    "radius_hd_m",
+    "porosity_hd",
+    "wetted_porosity_hd",
+    "rattlers",
+    "largest_cluster_fraction",
 ];
+
+/// Index of a column of [`SWELL_COLUMNS`].
+fn column(name: &str) -> usize {
+    SWELL_COLUMNS
+        .iter()
+        .position(|c| *c == name)
+        .expect("a column of SWELL_COLUMNS")
+}
 
 /// A wetted particle counts as fully swollen within this fraction of Qmax (SPEC §9).
 pub const FULLY_SWOLLEN: f64 = 0.01;
@@ -76,6 +101,23 @@ pub struct SwellSummary {
     pub process_time_s: f64,
     pub simulated_time_s: f64,
     pub steps: u64,
+    /// `"equilibrium"` (relaxed after every update) or `"time_scaled"`.
+    pub coupling: &'static str,
+    /// The equilibrium coupling's threshold on Σ|net force| / Σ|contact force|.
+    pub relax_unbalanced_force: Option<f64>,
+    /// The equilibrium coupling's drag rate (1/s).
+    pub relax_drag_rate_per_s: Option<f64>,
+    /// The step cap of one update (equilibrium), or its fixed steps (time scaled).
+    pub max_steps_per_update: u64,
+    /// The most steps one update took.
+    pub most_steps_of_an_update: u64,
+    pub updates: u64,
+    /// Updates whose relaxation stopped at the cap, not at the threshold.
+    pub capped_updates: u64,
+    /// Spheres outside the tablet (its largest contact cluster) at the end.
+    pub final_eroded_count: usize,
+    /// Farthest an eroded sphere's centre got from the tablet's envelope over the run (m).
+    pub eroded_max_distance_m: f64,
     pub dt_s: f64,
     pub mass_scaling: f64,
     pub time_scaling: f64,
@@ -225,6 +267,207 @@ pub fn particle_frame(
     }
 }
 
+/// The tablet during disintegration (SPEC §9.1): its largest contact cluster, which sets its
+/// height and radius, plus the *rattlers* — spheres without a load-bearing contact that lie
+/// inside that cluster's cylinder (in its pores): they are the tablet's solid, not eroded.
+/// Everything else has left the tablet: eroded.
+#[derive(Debug, Clone)]
+pub struct TabletBody {
+    /// Whether each particle belongs to the tablet (the cluster or a rattler in it).
+    pub member: Vec<bool>,
+    /// The members' centres and radii, in particle order.
+    pub pos: Vec<DVec3>,
+    pub radius: Vec<f64>,
+    /// 99th percentile of the cluster's outer distance from the axis (m).
+    pub radius_m: f64,
+    /// Height H of the cluster's top surface above the punch (SPEC §9; NaN if none).
+    pub height_m: f64,
+    /// Contact clusters, single spheres included.
+    pub clusters: usize,
+    /// Mass fraction of the largest contact cluster (the break-up criterion's).
+    pub largest_cluster_fraction: f64,
+    /// Spheres outside the cluster but inside its cylinder.
+    pub rattlers: usize,
+    /// Spheres outside the tablet, and their mass fraction.
+    pub eroded_count: usize,
+    pub eroded_fraction: f64,
+    /// Farthest distance of an eroded sphere's centre from the tablet's cylinder (of
+    /// `radius_m` from the punch to `height_m`), 0 without one (m).
+    pub eroded_max_distance_m: f64,
+    /// The members' half-density envelope (`analysis::envelope`), if measurable.
+    pub half_density: Option<Envelope>,
+    /// Kinetic energy of the members, translation and rotation, with true masses (J).
+    pub kinetic_energy_j: f64,
+    /// Fastest member (m/s).
+    pub max_speed_m_per_s: f64,
+}
+
+impl TabletBody {
+    /// Measures the tablet of a state; `base_z_m` is the punch face, `die_radius_m` sets
+    /// the top surface's measuring disc (SPEC §9), `voxel_m` the profiles' resolution.
+    pub fn of(sim: &Simulation, base_z_m: f64, die_radius_m: f64, voxel_m: f64) -> TabletBody {
+        let p = &sim.particles;
+        let clusters = contact_clusters(p, &sim.neighbours);
+        let in_cluster = clusters.largest_mask();
+        let (radius_m, height_m) = {
+            let (pos, radius): (Vec<_>, Vec<_>) = (0..p.len())
+                .filter(|&i| in_cluster[i])
+                .map(|i| (p.pos[i], p.radius[i]))
+                .unzip();
+            body_volume(&pos, &radius, base_z_m, die_radius_m)
+        };
+        let top = if height_m.is_finite() {
+            base_z_m + height_m
+        } else {
+            base_z_m
+        };
+        // How far a centre lies outside the cluster's cylinder (0 inside).
+        let outside = |c: DVec3| {
+            let radial = (c.truncate().length() - radius_m).max(0.0);
+            let axial = (c.z - top).max(base_z_m - c.z).max(0.0);
+            radial.hypot(axial)
+        };
+        let member: Vec<bool> = (0..p.len())
+            .map(|i| in_cluster[i] || outside(p.pos[i]) == 0.0)
+            .collect();
+        let total_mass: f64 = p.mass.iter().sum();
+        let fraction = |m: f64| {
+            if total_mass > 0.0 {
+                m / total_mass
+            } else {
+                0.0
+            }
+        };
+        let (mut cluster_mass, mut eroded_mass, mut far) = (0.0, 0.0, 0.0f64);
+        let (mut rattlers, mut eroded_count) = (0, 0);
+        let (mut kinetic_energy_j, mut max_speed_m_per_s) = (0.0, 0.0f64);
+        for i in 0..p.len() {
+            if in_cluster[i] {
+                cluster_mass += p.mass[i];
+            } else if member[i] {
+                rattlers += 1;
+            } else {
+                eroded_count += 1;
+                eroded_mass += p.mass[i];
+                far = far.max(outside(p.pos[i]));
+            }
+            if member[i] {
+                kinetic_energy_j += 0.5 * p.mass[i] * p.vel[i].length_squared()
+                    + 0.5 * p.inertia[i] * p.omega[i].length_squared();
+                max_speed_m_per_s = max_speed_m_per_s.max(p.vel[i].length());
+            }
+        }
+        let (pos, radius): (Vec<_>, Vec<_>) = (0..p.len())
+            .filter(|&i| member[i])
+            .map(|i| (p.pos[i], p.radius[i]))
+            .unzip();
+        let half_density = half_density_envelope(&pos, &radius, base_z_m, voxel_m);
+        TabletBody {
+            member,
+            pos,
+            radius,
+            radius_m,
+            height_m,
+            clusters: clusters.sizes.len(),
+            largest_cluster_fraction: fraction(cluster_mass),
+            rattlers,
+            eroded_count,
+            eroded_fraction: fraction(eroded_mass),
+            eroded_max_distance_m: far,
+            half_density,
+            kinetic_energy_j,
+            max_speed_m_per_s,
+        }
+    }
+}
+
+/// Porosity of the cylinder of `radius_m` from `base_z_m` to `top_z_m` and of its wetted
+/// slab (from `front_z_m` up; NaN while thinner than one voxel) for the spheres given.
+fn cylinder_porosities(
+    pos: &[DVec3],
+    radius: &[f64],
+    radius_m: f64,
+    base_z_m: f64,
+    top_z_m: f64,
+    front_z_m: f64,
+    voxel_m: f64,
+) -> (f64, f64) {
+    if !(top_z_m > base_z_m && radius_m > 0.0) {
+        return (f64::NAN, f64::NAN);
+    }
+    let cylinder = |z0_m: f64| Region::Cylinder {
+        center_xy: DVec2::ZERO,
+        radius_m,
+        z0_m,
+        z1_m: top_z_m,
+    };
+    let porosity = voxel_porosity(pos, radius, &cylinder(base_z_m), voxel_m).porosity;
+    let wetted = if top_z_m - front_z_m > voxel_m {
+        voxel_porosity(pos, radius, &cylinder(front_z_m), voxel_m).porosity
+    } else {
+        f64::NAN
+    };
+    (porosity, wetted)
+}
+
+/// An envelope that could not be measured: every dimension NaN.
+const NO_ENVELOPE: Envelope = Envelope {
+    height_m: f64::NAN,
+    radius_m: f64::NAN,
+    axial_core_solid_fraction: f64::NAN,
+    radial_core_solid_fraction: f64::NAN,
+};
+
+/// Steps and relaxations of the whole run.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+struct RunRelax {
+    steps: u64,
+    capped: u64,
+    /// The most steps one update took.
+    most: u64,
+}
+
+impl RunRelax {
+    fn add(&mut self, r: &Relaxed) {
+        self.steps += r.steps;
+        self.capped += u64::from(r.capped);
+        self.most = self.most.max(r.steps);
+    }
+}
+
+/// Relaxation steps since the last output, and how many of its updates hit the cap.
+#[derive(Debug, Clone, Copy, Default)]
+struct RelaxTally {
+    steps: u64,
+    capped: u64,
+}
+
+impl RelaxTally {
+    fn add(&mut self, r: &Relaxed) {
+        self.steps += r.steps;
+        self.capped += u64::from(r.capped);
+    }
+}
+
+/// Radius (r99) and height (top surface) of the spheres `pos`, `radius`.
+fn body_volume(pos: &[DVec3], radius: &[f64], base_z_m: f64, die_radius_m: f64) -> (f64, f64) {
+    if pos.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean_d = 2.0 * radius.iter().sum::<f64>() / radius.len() as f64;
+    let r = radial_extent_quantile(pos, radius, DVec2::ZERO, RADIUS_QUANTILE);
+    let h = top_surface_height(
+        pos,
+        radius,
+        DVec2::ZERO,
+        HEIGHT_AXIS_FRACTION * die_radius_m,
+        2.0 * mean_d,
+        base_z_m,
+    )
+    .unwrap_or(f64::NAN);
+    (r, h)
+}
+
 /// Swelling properties of the setup's materials, in material order.
 pub fn swelling_materials(setup: &Setup) -> Vec<SwellingMaterial> {
     setup
@@ -245,6 +488,8 @@ pub struct DisintegrationState {
     pub sim: SimState,
     /// Updates done.
     pub update: u64,
+    /// The steps and relaxations so far.
+    relaxations: RunRelax,
     start: Start,
     study: Option<PoreStudy>,
     snapshots: Vec<Snapshot>,
@@ -304,6 +549,8 @@ struct Start {
     base: f64,
     r0_tablet: f64,
     h0: f64,
+    /// Height of the half-density envelope (NaN if not measurable).
+    h0_hd: f64,
     top0: f64,
     d_main: f64,
     r_limit: f64,
@@ -319,12 +566,18 @@ fn start_swelling(setup: &Setup, sim: &mut Simulation, sw: &SwellingSetup) -> Re
     sim.walls[DIE_WALL].enabled = false;
     sim.params.dt_s = sw.dt_s;
     sim.params.mass_scaling = sw.mass_scaling;
-    sim.params.drag_rate_per_s = 0.0;
+    // The equilibrium coupling's drag (SPEC §9.1); the time-scaled coupling has none.
+    sim.params.drag_rate_per_s = match sw.coupling {
+        Coupling::Equilibrium(r) => r.drag_rate_per_s,
+        Coupling::TimeScaled { .. } => 0.0,
+    };
     for w in &mut sim.particles.wetted {
         *w = false;
     }
     let base = sim.walls[LOWER_PUNCH].position_m;
-    let (r0_tablet, h0) = stage_volume(sim, die_r, 2);
+    let body = TabletBody::of(sim, base, die_r, setup.config.numerics.porosity_voxel_m);
+    let (r0_tablet, h0) = (body.radius_m, body.height_m);
+    let h0_hd = body.half_density.map_or(f64::NAN, |e| e.height_m);
     // NaN (no measurable top surface) fails this test too.
     if h0.is_nan() || h0 <= 0.0 {
         return Err(Error::Run(
@@ -349,6 +602,7 @@ fn start_swelling(setup: &Setup, sim: &mut Simulation, sw: &SwellingSetup) -> Re
         base,
         r0_tablet,
         h0,
+        h0_hd,
         top0: base + h0,
         d_main: materials[main].diffusion_m2_per_s,
         r_limit,
@@ -381,56 +635,67 @@ pub fn disintegrate_resumable(
         .copied()
         .collect();
     let mut series = Series::new(&SWELL_COLUMNS);
-    let (sim, st, mut study, mut snapshots, mut frames, mut last_output_t, mut update) = match start
-    {
-        DisintegrationStart::Tablet(sim) => {
-            let mut sim = *sim;
-            let st = start_swelling(setup, &mut sim, &sw)?;
-            let mut study = analysis
-                .enabled
-                .then(|| PoreStudy::new(analysis.clone(), voxel));
-            let mut snapshots = Vec::new();
-            if let Some(study) = &mut study {
-                let snap = Snapshot {
-                    time_s: 0.0,
-                    pos: sim.particles.pos.clone(),
-                    radius: sim.particles.radius.clone(),
-                    material: sim.particles.material.clone(),
-                    base_z_m: st.base,
-                    top_z_m: st.top0,
-                    radius_m: st.r0_tablet,
-                    front_z_m: None,
-                    front_depth_m: 0.0,
-                };
-                study.observe(&snap.state(), &mut maps)?;
-                snapshots.push(snap);
+    let (sim, st, mut study, mut snapshots, mut frames, mut last_output_t, mut update, mut run) =
+        match start {
+            DisintegrationStart::Tablet(sim) => {
+                let mut sim = *sim;
+                let st = start_swelling(setup, &mut sim, &sw)?;
+                let mut study = analysis
+                    .enabled
+                    .then(|| PoreStudy::new(analysis.clone(), voxel));
+                let mut snapshots = Vec::new();
+                if let Some(study) = &mut study {
+                    let snap = Snapshot {
+                        time_s: 0.0,
+                        pos: sim.particles.pos.clone(),
+                        radius: sim.particles.radius.clone(),
+                        material: sim.particles.material.clone(),
+                        base_z_m: st.base,
+                        top_z_m: st.top0,
+                        radius_m: st.r0_tablet,
+                        front_z_m: None,
+                        front_depth_m: 0.0,
+                    };
+                    study.observe(&snap.state(), &mut maps)?;
+                    snapshots.push(snap);
+                }
+                let mut frames = Vec::new();
+                if vtu.vtu && !vtu.vtu_times_s.is_empty() {
+                    frames.push(particle_frame(&sim, 0.0, swelling_props));
+                }
+                (
+                    sim,
+                    st,
+                    study,
+                    snapshots,
+                    frames,
+                    0.0,
+                    0u64,
+                    RunRelax::default(),
+                )
             }
-            let mut frames = Vec::new();
-            if vtu.vtu && !vtu.vtu_times_s.is_empty() {
-                frames.push(particle_frame(&sim, 0.0, swelling_props));
+            DisintegrationStart::Resume(state) => {
+                let s = *state;
+                series.rows = s.rows;
+                let st = s.start;
+                let sim = Simulation::from_state(s.sim, setup.pairs.clone());
+                (
+                    sim,
+                    st,
+                    s.study,
+                    s.snapshots,
+                    s.frames,
+                    s.last_output_t,
+                    s.update,
+                    s.relaxations,
+                )
             }
-            (sim, st, study, snapshots, frames, 0.0, 0u64)
-        }
-        DisintegrationStart::Resume(state) => {
-            let s = *state;
-            series.rows = s.rows;
-            let st = s.start;
-            let sim = Simulation::from_state(s.sim, setup.pairs.clone());
-            (
-                sim,
-                st,
-                s.study,
-                s.snapshots,
-                s.frames,
-                s.last_output_t,
-                s.update,
-            )
-        }
-    };
+        };
     let Start {
         base,
         r0_tablet,
         h0,
+        h0_hd,
         top0,
         d_main,
         r_limit,
@@ -442,20 +707,11 @@ pub fn disintegrate_resumable(
 
     let interval = sw.update_interval_s;
     let updates_total = (sw.end_time_s / interval).ceil() as u64;
-    let progress = Progress::new(
-        "swelling",
-        updates_total * sw.steps_per_update,
-        show_progress,
-    );
+    // Progress counts updates: an equilibrium update takes as many steps as it needs.
+    let progress = Progress::new("swelling", updates_total, show_progress);
+    let mut since_output = RelaxTally::default();
     let end_reason;
     loop {
-        let done = engine.advance(sw.steps_per_update)?;
-        if done != sw.steps_per_update {
-            return Err(Error::Run(format!(
-                "the engine stopped after {done} of {} steps",
-                sw.steps_per_update
-            )));
-        }
         update += 1;
         let t = update as f64 * interval;
         let depth = sw.front.depth_m(t);
@@ -466,6 +722,19 @@ pub fn disintegrate_resumable(
             interval_s: interval,
             contact_point,
         })?;
+        let relaxed = match sw.coupling {
+            Coupling::Equilibrium(r) => relax(&mut engine, &r)?,
+            Coupling::TimeScaled { steps_per_update } => {
+                advance_exactly(&mut engine, steps_per_update)?;
+                Relaxed {
+                    steps: steps_per_update,
+                    unbalanced_force: engine.force_balance()?.ratio(),
+                    capped: false,
+                }
+            }
+        };
+        since_output.add(&relaxed);
+        run.add(&relaxed);
         let at_end = t >= sw.end_time_s - 1e-9 * interval;
         if !(update.is_multiple_of(sw.updates_per_output) || at_end) {
             continue;
@@ -478,7 +747,8 @@ pub fn disintegrate_resumable(
             )));
         }
         let p = &sim.particles;
-        let (radius, height) = stage_volume(sim, die_r, 2);
+        let body = TabletBody::of(sim, base, die_r, voxel);
+        let (radius, height) = (body.radius_m, body.height_m);
         let wetted: Vec<usize> = (0..p.len()).filter(|&i| p.wetted[i]).collect();
         let q = |i: usize| {
             uptake(
@@ -499,7 +769,6 @@ pub fn disintegrate_resumable(
         let outputs = update / sw.updates_per_output;
         let last = at_end || (depth >= h0 && all_swollen);
         let front_z = (top0 - depth).max(base);
-        let mut analysed = None;
         if let Some(study) = &mut study {
             if outputs.is_multiple_of(analysis.every_outputs) || last {
                 let previous = study.records.last().map_or(0.0, |r| r.time_s);
@@ -513,8 +782,7 @@ pub fn disintegrate_resumable(
                     front_z_m: Some(front_z),
                     front_depth_m: depth,
                 };
-                let record = study.observe(&state, &mut maps)?;
-                analysed = Some((record.porosity, record.porosity_wetted));
+                study.observe(&state, &mut maps)?;
                 let wanted = snapshot_times
                     .iter()
                     .any(|&w| t >= w - 1e-9 && previous < w - 1e-9);
@@ -533,28 +801,24 @@ pub fn disintegrate_resumable(
                 }
             }
         }
-        // The pore study measured the same two regions at the same voxel size.
-        let (porosity, wetted_porosity) = analysed.unwrap_or_else(|| {
-            let tablet = Region::Cylinder {
-                center_xy: DVec2::ZERO,
-                radius_m: radius,
-                z0_m: base,
-                z1_m: base + height,
-            };
-            let porosity = voxel_porosity(&p.pos, &p.radius, &tablet, voxel).porosity;
-            let wetted_porosity = if base + height - front_z > voxel {
-                let slab = Region::Cylinder {
-                    center_xy: DVec2::ZERO,
-                    radius_m: radius,
-                    z0_m: front_z,
-                    z1_m: base + height,
-                };
-                voxel_porosity(&p.pos, &p.radius, &slab, voxel).porosity
-            } else {
-                f64::NAN
-            };
-            (porosity, wetted_porosity)
-        });
+        // The tablet's porosity from its own spheres (SPEC §9.1): eroded ones are neither
+        // its envelope nor its solid.
+        // The tablet's cylinders (its own, never widened by eroded spheres) hold its
+        // members; an eroded sphere's edge reaching into one counts as solid there, as in
+        // the pore study, which measures the same cylinder.
+        let (pos, rad) = (&p.pos, &p.radius);
+        let (porosity, wetted_porosity) =
+            cylinder_porosities(pos, rad, radius, base, base + height, front_z, voxel);
+        let hd = body.half_density.unwrap_or(NO_ENVELOPE);
+        let (porosity_hd, wetted_porosity_hd) = cylinder_porosities(
+            pos,
+            rad,
+            hd.radius_m,
+            base,
+            base + hd.height_m,
+            front_z,
+            voxel,
+        );
         let wanted = vtu
             .vtu_times_s
             .iter()
@@ -564,18 +828,9 @@ pub fn disintegrate_resumable(
         }
         last_output_t = t;
         let (mean_f, max_f) = normal_force_stats(sim);
-        let clusters = contact_clusters(p, &sim.neighbours);
-        let largest_mass = clusters.largest().map_or(0.0, |big| {
-            (0..p.len())
-                .filter(|&i| clusters.label[i] == big)
-                .map(|i| p.mass[i])
-                .sum::<f64>()
-        });
-        let total_mass: f64 = p.mass.iter().sum();
-        let eroded = 1.0 - largest_mass / total_mass;
         series.push(vec![
             t,
-            (update * sw.steps_per_update) as f64 * sw.dt_s,
+            run.steps as f64 * sw.dt_s,
             t * d_main / (h0 * h0),
             depth,
             height,
@@ -587,11 +842,26 @@ pub fn disintegrate_resumable(
             wetted_porosity,
             mean_f,
             max_f,
-            eroded,
-            clusters.sizes.len() as f64,
+            body.eroded_fraction,
+            body.clusters as f64,
             radius,
+            body.eroded_count as f64,
+            body.eroded_max_distance_m,
+            since_output.steps as f64,
+            since_output.capped as f64,
+            relaxed.unbalanced_force,
+            body.kinetic_energy_j,
+            body.max_speed_m_per_s,
+            hd.height_m,
+            (hd.height_m - h0_hd) / h0_hd,
+            hd.radius_m,
+            porosity_hd,
+            wetted_porosity_hd,
+            body.rattlers as f64,
+            body.largest_cluster_fraction,
         ]);
-        progress.update(update * sw.steps_per_update, || {
+        since_output = RelaxTally::default();
+        progress.update(update, || {
             format!(
                 "t = {t:.2} s, front {:.3} mm, H {:.3} mm, {} wetted",
                 depth * 1e3,
@@ -611,6 +881,7 @@ pub fn disintegrate_resumable(
             let state = DisintegrationState {
                 sim: engine.sync()?.state(),
                 update,
+                relaxations: run,
                 start: st,
                 study: study.clone(),
                 snapshots: snapshots.clone(),
@@ -645,7 +916,7 @@ pub fn disintegrate_resumable(
     let breakup_time_s = series
         .rows
         .iter()
-        .find(|r| 1.0 - r[13] < sw.breakup_cluster_fraction)
+        .find(|r| r[column("largest_cluster_fraction")] < sw.breakup_cluster_fraction)
         .map(|r| r[0]);
     let last = series.rows.last().cloned().unwrap_or_default();
     let summary = SwellSummary {
@@ -666,8 +937,27 @@ pub fn disintegrate_resumable(
         final_eroded_fraction: last.get(13).copied().unwrap_or(0.0),
         end_reason,
         process_time_s: last.first().copied().unwrap_or(0.0),
-        simulated_time_s: (update * sw.steps_per_update) as f64 * sw.dt_s,
-        steps: update * sw.steps_per_update,
+        simulated_time_s: run.steps as f64 * sw.dt_s,
+        steps: run.steps,
+        coupling: sw.coupling.name(),
+        relax_unbalanced_force: match sw.coupling {
+            Coupling::Equilibrium(r) => Some(r.unbalanced_force),
+            Coupling::TimeScaled { .. } => None,
+        },
+        relax_drag_rate_per_s: match sw.coupling {
+            Coupling::Equilibrium(r) => Some(r.drag_rate_per_s),
+            Coupling::TimeScaled { .. } => None,
+        },
+        max_steps_per_update: sw.coupling.max_steps_per_update(),
+        most_steps_of_an_update: run.most,
+        updates: update,
+        capped_updates: run.capped,
+        final_eroded_count: last.get(column("eroded_count")).copied().unwrap_or(0.0) as usize,
+        eroded_max_distance_m: series
+            .rows
+            .iter()
+            .map(|r| r[column("eroded_max_distance_m")])
+            .fold(0.0, f64::max),
         dt_s: sw.dt_s,
         mass_scaling: sw.mass_scaling,
         time_scaling: sw.time_scaling,

@@ -7,12 +7,14 @@ pub mod calibrate;
 pub mod checkpoint;
 pub mod compaction;
 pub mod disintegration;
+pub mod equilibrium;
 pub mod packing;
 pub mod progress;
 pub mod report;
 pub mod reproduce;
 pub mod run;
 pub mod sizes;
+pub mod sweep;
 
 use crate::config::Setup;
 use crate::engine::state::SimParams;

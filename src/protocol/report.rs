@@ -372,11 +372,26 @@ pub fn write_report(dir: &Path, summary: &RunSummary, config_toml: &str) -> Resu
         rows.push((
             "disintegration numerics".into(),
             format!(
-                "dt = {:e} s, mass scaling {}, time scaling {} (process time = time scaling \
-                 × simulated time), swelling update every {} s; front y = {}·t^{} mm",
+                "dt = {:e} s, mass scaling {}, {}, swelling update every {} s; front y = \
+                 {}·t^{} mm",
                 s.dt_s,
                 s.mass_scaling,
-                s.time_scaling,
+                match (s.relax_unbalanced_force, s.relax_drag_rate_per_s) {
+                    (Some(f), Some(c)) => format!(
+                        "equilibrium coupling (relaxed to Σ|F_net|/Σ|F_contact| ≤ {f:e} after \
+                         every update, drag {c:.0} 1/s; {} steps, at most {} in one update, \
+                         {} of {} updates at the {}-step cap)",
+                        s.steps,
+                        s.most_steps_of_an_update,
+                        s.capped_updates,
+                        s.updates,
+                        s.max_steps_per_update
+                    ),
+                    _ => format!(
+                        "time scaling {} (process time = time scaling × simulated time)",
+                        s.time_scaling
+                    ),
+                },
                 s.update_interval_s,
                 s.front_a_mm,
                 s.front_b

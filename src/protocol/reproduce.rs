@@ -169,7 +169,6 @@ pub fn scaled_config(name: &str, scale: Scale) -> Result<Config> {
     c.compaction.mean_speed_m_per_s = 0.25;
     c.numerics.dt_s = 1e-7;
     c.numerics.mass_scaling = 100.0;
-    c.numerics.time_scaling = 1000.0;
     c.numerics.output_interval_s = 2e-5;
     c.swelling.dt_s = Some(1e-6);
     c.swelling.mass_scaling = Some(1e4);

@@ -489,10 +489,29 @@ pub(crate) fn write_swelling_csv(
             setup.config.name
         ),
         format!(
-            "dt_s = {:e}, mass_scaling = {}, time_scaling = {} (t_s is process time = \
-             time_scaling × t_sim_s), update interval {} s, front y = {}·t^{} mm",
-            s.dt_s, s.mass_scaling, s.time_scaling, s.update_interval_s, s.front.a_mm, s.front.b
+            "dt_s = {:e}, mass_scaling = {}, {}, update interval {} s, front y = {}·t^{} mm",
+            s.dt_s,
+            s.mass_scaling,
+            match s.coupling {
+                crate::config::Coupling::Equilibrium(r) => format!(
+                    "equilibrium coupling: relaxed after every update to \
+                     sum|F_net|/sum|F_contact| <= {:e} (drag {} 1/s, checked every {} steps, \
+                     at most {} steps; t_sim_s is steps x dt)",
+                    r.unbalanced_force, r.drag_rate_per_s, r.check_steps, r.max_steps
+                ),
+                crate::config::Coupling::TimeScaled { .. } => format!(
+                    "time_scaling = {} (t_s is process time = time_scaling × t_sim_s)",
+                    s.time_scaling
+                ),
+            },
+            s.update_interval_s,
+            s.front.a_mm,
+            s.front.b
         ),
+        "the tablet is its largest contact cluster and the rattlers in its cylinder; \
+         eroded = every other sphere; _hd columns: its half-density envelope \
+         (docs/disintegration.md)"
+            .to_string(),
         format!(
             "H0 = {h0:e} m, T* = t·D/H0² with D = {d_main:e} m²/s; wetted_porosity is NaN while \
              the wetted slab is thinner than one voxel"

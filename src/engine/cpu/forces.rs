@@ -27,20 +27,38 @@ pub fn forces(
     out.force.resize(n, DVec3::ZERO);
     out.torque.resize(n, DVec3::ZERO);
     out.wall_force.resize(n, [DVec3::ZERO; NUM_WALLS]);
+    out.contact_n.resize(n, 0.0);
     let slices = split_csr_mut(&mut list.entries, &list.offsets);
     slices
         .into_par_iter()
         .zip(wall_history.par_iter_mut())
         .zip(out.force.par_iter_mut())
         .zip(out.torque.par_iter_mut())
-        .zip(out.wall_force.par_iter_mut())
+        .zip(
+            out.wall_force
+                .par_iter_mut()
+                .zip(out.contact_n.par_iter_mut()),
+        )
         .enumerate()
-        .for_each(|(i, ((((entries, walls_h), f_out), t_out), wf_out))| {
-            let (f, t, wf) = particle_forces(i, particles, entries, walls_h, walls, pairs, params);
-            *f_out = f;
-            *t_out = t;
-            *wf_out = wf;
-        });
+        .for_each(
+            |(i, ((((entries, walls_h), f_out), t_out), (wf_out, c_out)))| {
+                let got = particle_forces(i, particles, entries, walls_h, walls, pairs, params);
+                *f_out = got.force;
+                *t_out = got.torque;
+                *wf_out = got.reactions;
+                *c_out = got.contact_n;
+            },
+        );
+}
+
+/// What the forces stage gives one particle.
+struct ParticleForces {
+    force: DVec3,
+    torque: DVec3,
+    /// Its reaction on each wall.
+    reactions: [DVec3; NUM_WALLS],
+    /// Σ |contact force| over its particle and wall contacts (N).
+    contact_n: f64,
 }
 
 fn body(p: &Particles, i: usize) -> Body {
@@ -51,7 +69,8 @@ fn body(p: &Particles, i: usize) -> Body {
     }
 }
 
-/// Force and torque on particle `i` and its reactions on the walls.
+/// Force and torque on particle `i`, its reactions on the walls and its summed contact
+/// force magnitudes.
 fn particle_forces(
     i: usize,
     p: &Particles,
@@ -60,9 +79,10 @@ fn particle_forces(
     walls: &Walls,
     pairs: &PairTable,
     params: &SimParams,
-) -> (DVec3, DVec3, [DVec3; NUM_WALLS]) {
+) -> ParticleForces {
     let mut force = params.gravity * p.mass[i];
     let mut torque = DVec3::ZERO;
+    let mut contact_n = 0.0;
     for e in entries.iter_mut() {
         let j = e.partner as usize;
         let i_is_a = p.id[i] < p.id[j];
@@ -86,6 +106,7 @@ fn particle_forces(
             params.dt_s,
             params.contact_point,
         ) {
+            contact_n += c.force_a.length();
             if i_is_a {
                 force += c.force_a;
                 torque += c.torque_a;
@@ -115,10 +136,16 @@ fn particle_forces(
         ) {
             force += c.force;
             torque += c.torque;
+            contact_n += c.force.length();
             reactions[w] = -c.force;
         }
     }
-    (force, torque, reactions)
+    ParticleForces {
+        force,
+        torque,
+        reactions,
+        contact_n,
+    }
 }
 
 /// Splits CSR entries into one mutable slice per row.

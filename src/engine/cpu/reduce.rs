@@ -5,7 +5,9 @@ use glam::DVec3;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::engine::state::{NeighbourList, Particles, StepForces, DIE_WALL, NUM_WALLS};
+use crate::engine::state::{
+    ForceBalance, NeighbourList, Particles, StepForces, DIE_WALL, NUM_WALLS,
+};
 use crate::physics::geometry::equivalent_radius;
 
 /// Summed forces on the walls.
@@ -33,6 +35,16 @@ pub fn reduce(forces: &StepForces) -> WallTotals {
         t.die_radial_n += (radial.x * radial.x + radial.y * radial.y).sqrt();
     }
     t
+}
+
+/// The force balance of a step's forces, summed in particle order (deterministic).
+pub fn force_balance(forces: &StepForces) -> ForceBalance {
+    let mut b = ForceBalance::default();
+    for (f, c) in forces.force.iter().zip(&forces.contact_n) {
+        b.net_n += f.length();
+        b.contact_n += c;
+    }
+    b
 }
 
 /// Largest displacement since the neighbour list was built, plus the largest radius change

@@ -246,7 +246,9 @@ pub struct GpuReduction {
     pub wall: [[f32; 4]; 3],
     pub die_radial: f32,
     pub max_displacement: f32,
-    pub _pad: [f32; 2],
+    /// The force balance: Σ |net force| and Σ |contact force| over the tablet (N).
+    pub net_force: f32,
+    pub contact_force: f32,
 }
 
 /// Mirrors `Grid` in types.wgsl.
@@ -478,7 +480,8 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
         (
             "reduce_partials",
             layout!(GpuReduction, "Reduction", [wall => "wall", die_radial => "die_radial",
-                max_displacement => "max_displacement"]),
+                max_displacement => "max_displacement", net_force => "net_force",
+                contact_force => "contact_force"]),
         ),
         (
             "reduce_partials",
@@ -526,7 +529,8 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
         (
             "control",
             layout!(GpuReduction, "Reduction", [wall => "wall", die_radial => "die_radial",
-                max_displacement => "max_displacement"]),
+                max_displacement => "max_displacement", net_force => "net_force",
+                contact_force => "contact_force"]),
         ),
         (
             "swell_rate",

@@ -22,7 +22,7 @@ use crate::engine::control::{
     event_code, event_of_code, phase_of_code, ControlState, PunchControl, SPEED_FLOOR_FRACTION,
 };
 use crate::engine::cpu::{bin::grid_shape, WallTotals};
-use crate::engine::state::{NeighbourEntry, NeighbourList, NUM_WALLS};
+use crate::engine::state::{ForceBalance, NeighbourEntry, NeighbourList, NUM_WALLS};
 use crate::engine::Simulation;
 use crate::error::{Error, Result};
 
@@ -1390,6 +1390,15 @@ impl GpuSimulation {
         Ok(read_buffer::<GpuReduction>(gpu, &self.b.reduction)?[0])
     }
 
+    /// The force balance of the last step, read back (tablet 0's).
+    pub fn force_balance(&self, gpu: &Gpu) -> Result<ForceBalance> {
+        let r = self.last_reduction(gpu)?;
+        Ok(ForceBalance {
+            net_n: r.net_force as f64,
+            contact_n: r.contact_force as f64,
+        })
+    }
+
     /// Positions (hi + lo, in f64) and velocities read back.
     pub fn read_motion(&self, gpu: &Gpu) -> Result<(Vec<DVec3>, Vec<DVec3>)> {
         let n = self.n as usize;
@@ -1756,6 +1765,7 @@ fn make_binds(gpu: &Gpu, k: &Kernels, b: &Buffers) -> Binds {
                 (5, &b.ref_lo),
                 (6, &b.partials),
                 (8, &b.tablets),
+                (9, &b.force),
             ],
         ),
         reduce_final: k
