@@ -360,12 +360,16 @@ fn print_summary(s: &RunSummary, dir: &Path) {
             ("after ejection", &c.after_ejection),
         ] {
             println!(
-                "  porosity {label:>16}: {:5.1}% (core {:5.1}%), H {:.3} mm, R {:.3} mm [{}]",
+                "  porosity {label:>16}: {:5.1}% (core {:5.1}%), H {:.3} mm, R {:.3} mm [{}]{}",
                 100.0 * p.porosity,
                 100.0 * p.core_porosity,
                 p.height_m * 1e3,
                 p.radius_m * 1e3,
-                p.volume
+                p.volume,
+                p.half_density.map_or(String::new(), |e| format!(
+                    "; {:.1}% in the half-density envelope",
+                    100.0 * e.porosity
+                ))
             );
         }
         println!("  engine: {}", c.device);

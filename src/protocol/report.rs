@@ -405,12 +405,20 @@ pub fn write_report(dir: &Path, summary: &RunSummary, config_toml: &str) -> Resu
             (
                 name.to_string(),
                 format!(
-                    "porosity {:.2}% (core {:.2}%), height {:.3} mm, radius {:.3} mm — volume: {}",
+                    "porosity {:.2}% (core {:.2}%), height {:.3} mm, radius {:.3} mm — volume: \
+                     {}{}",
                     100.0 * s.porosity,
                     100.0 * s.core_porosity,
                     s.height_m * 1e3,
                     s.radius_m * 1e3,
-                    s.volume
+                    s.volume,
+                    s.half_density.map_or(String::new(), |e| format!(
+                        "; in its half-density envelope {:.2}% (height {:.3} mm, radius \
+                         {:.3} mm)",
+                        100.0 * e.porosity,
+                        e.height_m * 1e3,
+                        e.radius_m * 1e3
+                    ))
                 ),
             )
         };
