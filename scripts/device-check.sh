@@ -6,6 +6,7 @@
 #
 #   bash scripts/device-check.sh            # GPU tests, ladder, full-size (~9 min)
 #   bash scripts/device-check.sh recovery   # issue 6's recovery test (~4 min): a second call
+#   bash scripts/device-check.sh swell      # issue 20: converged disintegrations timed (~6 min)
 #
 # (one device call runs 10 minutes at most, hence the two parts).
 # It uses dist/tabletdem (and dist/tests/*, test executables built here with
@@ -16,8 +17,8 @@ OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 PART=${1:-main}
 case "$PART" in
-    main | recovery) ;;
-    *) echo "device-check.sh: unknown part '$PART' (allowed: main, recovery)" >&2; exit 2 ;;
+    main | recovery | swell) ;;
+    *) echo "device-check.sh: unknown part '$PART' (allowed: main, recovery, swell)" >&2; exit 2 ;;
 esac
 exec > >(tee "$OUT/device-check-$PART.log") 2>&1
 
@@ -51,6 +52,22 @@ if [ "$PART" = recovery ]; then
             timeout 300 "$t" a_profile_made_with_known --ignored --nocapture
         done
     fi
+    exit
+fi
+
+if [ "$PART" = swell ]; then
+    echo "== issue 20: the quick-start (300 spheres, equilibrium coupling, 10 s) on the GPU"
+    /usr/bin/time -f "quick-start wall %e s" timeout 200 "$BIN" run --backend gpu --quiet \
+        --output "$OUT/qs" --force
+    echo "== issue 20: the 2,000-sphere tablet, equilibrium coupling, 3 s (CPU: 404 s)"
+    mkdir -p "$OUT/swell2000"
+    sed -e 's/count = 300 }/count = 2000 }/' -e 's/^radius_m = 0.3106e-3/radius_m = 0.585e-3/' \
+        -e 's/^end_time_s = 10/end_time_s = 3/' configs/quickstart.toml > "$OUT/swell2000/config.toml"
+    printf '\n[analysis]\nenabled = false\n' >> "$OUT/swell2000/config.toml"
+    /usr/bin/time -f "2,000-sphere run wall %e s" timeout 330 "$BIN" run "$OUT/swell2000/config.toml" \
+        --backend gpu --quiet --output "$OUT/swell2000/run" --force
+    rm -rf "$OUT/qs/snapshots" "$OUT/qs/vtu" "$OUT/qs/maps" "$OUT/swell2000/run/vtu" \
+        "$OUT"/*/checkpoints "$OUT"/swell2000/run/checkpoints
     exit
 fi
 
