@@ -173,19 +173,31 @@ pub fn stage_volume(sim: &Simulation, die_radius_m: f64, definition: usize) -> (
             .filter(|&i| member[i])
             .map(|i| (p.pos[i], p.radius[i]))
             .unzip();
-        top_surface_height(
-            &pos,
-            &radius,
-            DVec2::ZERO,
-            HEIGHT_AXIS_FRACTION * die_radius_m,
-            2.0 * mean_d,
-            base,
-        )
-        // No measurable top surface (the tablet fell apart): an unknown height, not zero,
-        // so the porosity reads NaN rather than a false 0.
-        .unwrap_or(f64::NAN)
+        measured_top_height(&pos, &radius, base, die_radius_m, mean_d)
     };
     (radius, height)
+}
+
+/// SPEC §9's tablet height of the spheres `pos`, `radius` above `base_z_m`: the mean over
+/// cells of two `mean_diameter_m` within [`HEIGHT_AXIS_FRACTION`] of the die radius of the
+/// highest z + r per cell. No measurable top surface (the tablet fell apart) is an unknown
+/// height, NaN, not zero, so a porosity reads NaN rather than a false 0.
+pub fn measured_top_height(
+    pos: &[DVec3],
+    radius: &[f64],
+    base_z_m: f64,
+    die_radius_m: f64,
+    mean_diameter_m: f64,
+) -> f64 {
+    top_surface_height(
+        pos,
+        radius,
+        DVec2::ZERO,
+        HEIGHT_AXIS_FRACTION * die_radius_m,
+        2.0 * mean_diameter_m,
+        base_z_m,
+    )
+    .unwrap_or(f64::NAN)
 }
 
 /// Region of a volume: the fraction `f` of its radius and the middle fraction `f` of its

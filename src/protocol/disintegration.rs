@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::analysis::clusters::contact_clusters;
 use crate::analysis::envelope::{half_density_envelope, Envelope};
-use crate::analysis::height::{radial_extent_quantile, top_surface_height};
+use crate::analysis::height::radial_extent_quantile;
 use crate::analysis::maps::{try_porosity_maps, PorosityMaps};
 use crate::analysis::porosity::{voxel_porosity, Region};
 use crate::analysis::study::{PoreStudy, TabletState};
@@ -27,7 +27,7 @@ use crate::physics::geometry::equivalent_radius;
 use crate::physics::luding::luding_normal_force;
 use crate::physics::swelling::{max_radius, uptake, SwellingMaterial};
 use crate::protocol::checkpoint::{Checkpoints, NoCheckpoints, Stage};
-use crate::protocol::compaction::{HEIGHT_AXIS_FRACTION, RADIUS_QUANTILE};
+use crate::protocol::compaction::{measured_top_height, RADIUS_QUANTILE};
 use crate::protocol::equilibrium::{advance_exactly, relax, Relaxed};
 use crate::protocol::progress::Progress;
 
@@ -418,7 +418,7 @@ const NO_ENVELOPE: Envelope = Envelope {
     radial_core_solid_fraction: f64::NAN,
 };
 
-/// Steps and relaxations of the whole run.
+/// Steps and relaxations of the whole run (or since the last output).
 #[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
 struct RunRelax {
     steps: u64,
@@ -435,20 +435,6 @@ impl RunRelax {
     }
 }
 
-/// Relaxation steps since the last output, and how many of its updates hit the cap.
-#[derive(Debug, Clone, Copy, Default)]
-struct RelaxTally {
-    steps: u64,
-    capped: u64,
-}
-
-impl RelaxTally {
-    fn add(&mut self, r: &Relaxed) {
-        self.steps += r.steps;
-        self.capped += u64::from(r.capped);
-    }
-}
-
 /// Radius (r99) and height (top surface) of the spheres `pos`, `radius`.
 fn body_volume(pos: &[DVec3], radius: &[f64], base_z_m: f64, die_radius_m: f64) -> (f64, f64) {
     if pos.is_empty() {
@@ -456,15 +442,7 @@ fn body_volume(pos: &[DVec3], radius: &[f64], base_z_m: f64, die_radius_m: f64) 
     }
     let mean_d = 2.0 * radius.iter().sum::<f64>() / radius.len() as f64;
     let r = radial_extent_quantile(pos, radius, DVec2::ZERO, RADIUS_QUANTILE);
-    let h = top_surface_height(
-        pos,
-        radius,
-        DVec2::ZERO,
-        HEIGHT_AXIS_FRACTION * die_radius_m,
-        2.0 * mean_d,
-        base_z_m,
-    )
-    .unwrap_or(f64::NAN);
+    let h = measured_top_height(pos, radius, base_z_m, die_radius_m, mean_d);
     (r, h)
 }
 
@@ -709,7 +687,7 @@ pub fn disintegrate_resumable(
     let updates_total = (sw.end_time_s / interval).ceil() as u64;
     // Progress counts updates: an equilibrium update takes as many steps as it needs.
     let progress = Progress::new("swelling", updates_total, show_progress);
-    let mut since_output = RelaxTally::default();
+    let mut since_output = RunRelax::default();
     let end_reason;
     loop {
         update += 1;
@@ -769,6 +747,7 @@ pub fn disintegrate_resumable(
         let outputs = update / sw.updates_per_output;
         let last = at_end || (depth >= h0 && all_swollen);
         let front_z = (top0 - depth).max(base);
+        let mut analysed = None;
         if let Some(study) = &mut study {
             if outputs.is_multiple_of(analysis.every_outputs) || last {
                 let previous = study.records.last().map_or(0.0, |r| r.time_s);
@@ -782,7 +761,8 @@ pub fn disintegrate_resumable(
                     front_z_m: Some(front_z),
                     front_depth_m: depth,
                 };
-                study.observe(&state, &mut maps)?;
+                let record = study.observe(&state, &mut maps)?;
+                analysed = Some((record.porosity, record.porosity_wetted));
                 let wanted = snapshot_times
                     .iter()
                     .any(|&w| t >= w - 1e-9 && previous < w - 1e-9);
@@ -806,9 +786,11 @@ pub fn disintegrate_resumable(
         // The tablet's cylinders (its own, never widened by eroded spheres) hold its
         // members; an eroded sphere's edge reaching into one counts as solid there, as in
         // the pore study, which measures the same cylinder.
+        // (The pore study, where it ran, measured these same two regions.)
         let (pos, rad) = (&p.pos, &p.radius);
-        let (porosity, wetted_porosity) =
-            cylinder_porosities(pos, rad, radius, base, base + height, front_z, voxel);
+        let (porosity, wetted_porosity) = analysed.unwrap_or_else(|| {
+            cylinder_porosities(pos, rad, radius, base, base + height, front_z, voxel)
+        });
         let hd = body.half_density.unwrap_or(NO_ENVELOPE);
         let (porosity_hd, wetted_porosity_hd) = cylinder_porosities(
             pos,
@@ -860,7 +842,7 @@ pub fn disintegrate_resumable(
             body.rattlers as f64,
             body.largest_cluster_fraction,
         ]);
-        since_output = RelaxTally::default();
+        since_output = RunRelax::default();
         progress.update(update, || {
             format!(
                 "t = {t:.2} s, front {:.3} mm, H {:.3} mm, {} wetted",
