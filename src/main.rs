@@ -388,6 +388,12 @@ fn print_summary(s: &RunSummary, dir: &Path) {
             w.final_wetted,
             w.process_time_s
         );
+        if w.lowered_onto_punch_m > 0.0 {
+            println!(
+                "  the tablet hovered {:.2} µm above its punch and was lowered onto it",
+                w.lowered_onto_punch_m * 1e6
+            );
+        }
         if s.compaction.is_none() {
             println!("  engine: {}", w.device);
         }

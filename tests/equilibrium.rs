@@ -128,17 +128,36 @@ fn the_gpu_force_balance_is_the_cpus() {
     }
 }
 
-/// A 300-sphere PH101 tablet compacted quickly (the disintegration tests' tablet), with
-/// `swelling` added to its config: `end_s` of Table 6's ε0 = 22% front, no pore study.
+/// The quick-start's 300-sphere PH101 tablet (die radius 0.3106 mm, 105 MPa, punch 0.25 m/s,
+/// mass scaling 100), with `swelling` added to its config: `end_s` of Table 6's ε0 = 22%
+/// front (mass scaling 10⁴, dt = 1e-6 s), no pore study.
 fn small_tablet_setup(end_s: f64, swelling: &str) -> tabletdem::config::Setup {
-    setup(&fast_tablet_toml(
-        r#"{ material = "PH101", count = 300 }"#,
-        0.3e-3,
-        "",
-        &format!(
-            "[swelling]\nfront = {{ preset = \"ph101_eps22\" }}\nupdate_interval_s = 0.1\n\
-             output_interval_s = 0.5\nend_time_s = {end_s}\n{swelling}\n[analysis]\nenabled = false"
-        ),
+    setup(&format!(
+        r#"
+        name = "small"
+        [formulation]
+        components = [{{ material = "PH101", count = 300 }}]
+        [die]
+        radius_m = 0.3106e-3
+        [compaction]
+        mean_speed_m_per_s = 0.25
+        target_pressure_mpa = 105
+        [numerics]
+        dt_s = 1e-7
+        mass_scaling = 100
+        output_interval_s = 1e-4
+        seed = 1
+        [swelling]
+        front = {{ preset = "ph101_eps22" }}
+        dt_s = 1e-6
+        mass_scaling = 1e4
+        update_interval_s = 0.1
+        output_interval_s = 0.5
+        end_time_s = {end_s}
+        {swelling}
+        [analysis]
+        enabled = false
+        "#
     ))
 }
 

@@ -82,6 +82,9 @@ pub struct SwellSummary {
     /// Tablet height at the start (m), from its top surface (SPEC §9).
     pub initial_height_m: f64,
     pub initial_radius_m: f64,
+    /// How far the tablet was lowered onto its punch at the start (m; 0 when a sphere
+    /// already touched it): see [`place_on_punch`].
+    pub lowered_onto_punch_m: f64,
     /// D of the main component (largest mass), which defines T* = t·D/H0².
     pub t_star_diffusion_m2_per_s: f64,
     pub max_swelling: f64,
@@ -532,6 +535,30 @@ struct Start {
     top0: f64,
     d_main: f64,
     r_limit: f64,
+    /// Gap closed by [`place_on_punch`] (m).
+    lowered_m: f64,
+}
+
+/// Lowers a tablet that hovers above its punch onto it, rigidly, so that its lowest sphere
+/// touches the punch face `base_z_m` (SPEC §9: the disintegration starts from the tablet *on*
+/// its lower punch). An ejection that ends before the tablet has settled leaves it up to tens
+/// of µm above the punch; under mass scaling s it would fall at g/s (5 µm in 0.1 s at
+/// s = 10⁴, and not at all against the equilibrium coupling's drag), and its height, measured
+/// from the punch face, would count the gap. A tablet with any sphere touching the punch is
+/// left as it is. Returns the gap closed (m).
+pub fn place_on_punch(pos: &mut [DVec3], radius: &[f64], base_z_m: f64) -> f64 {
+    let gap = pos
+        .iter()
+        .zip(radius)
+        .map(|(c, r)| c.z - r - base_z_m)
+        .fold(f64::INFINITY, f64::min);
+    if !(gap > 0.0 && gap.is_finite()) {
+        return 0.0;
+    }
+    for c in pos.iter_mut() {
+        c.z -= gap;
+    }
+    gap
 }
 
 /// Prepares an ejected tablet for swelling and measures its start.
@@ -553,6 +580,10 @@ fn start_swelling(setup: &Setup, sim: &mut Simulation, sw: &SwellingSetup) -> Re
         *w = false;
     }
     let base = sim.walls[LOWER_PUNCH].position_m;
+    let lowered_m = {
+        let p = &mut sim.particles;
+        place_on_punch(&mut p.pos, &p.radius, base)
+    };
     let body = TabletBody::of(sim, base, die_r, setup.config.numerics.porosity_voxel_m);
     let (r0_tablet, h0) = (body.radius_m, body.height_m);
     let h0_hd = body.half_density.map_or(f64::NAN, |e| e.height_m);
@@ -584,6 +615,7 @@ fn start_swelling(setup: &Setup, sim: &mut Simulation, sw: &SwellingSetup) -> Re
         top0: base + h0,
         d_main: materials[main].diffusion_m2_per_s,
         r_limit,
+        lowered_m,
     })
 }
 
@@ -677,6 +709,7 @@ pub fn disintegrate_resumable(
         top0,
         d_main,
         r_limit,
+        lowered_m,
     } = st;
     let skin = sim.params.skin_m;
     let contact_point = sim.params.contact_point;
@@ -904,6 +937,7 @@ pub fn disintegrate_resumable(
     let summary = SwellSummary {
         initial_height_m: h0,
         initial_radius_m: r0_tablet,
+        lowered_onto_punch_m: lowered_m,
         t_star_diffusion_m2_per_s: d_main,
         max_swelling,
         time_to_max_swelling_s: series.rows.get(k_max).map_or(0.0, |r| r[0]),
@@ -957,4 +991,49 @@ pub fn disintegrate_resumable(
         snapshots,
         frames,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_hovering_tablet_is_lowered_rigidly_onto_its_punch() {
+        let base = 1e-4;
+        let radius = [20e-6, 10e-6, 15e-6];
+        let mut pos = vec![
+            DVec3::new(0.0, 0.0, base + 20e-6 + 3e-6),
+            DVec3::new(30e-6, 0.0, base + 10e-6 + 7e-6),
+            DVec3::new(0.0, 30e-6, base + 60e-6),
+        ];
+        let before = pos.clone();
+        let gap = place_on_punch(&mut pos, &radius, base);
+        // The lowest bottom was 3 µm up; every centre moves down by it, nothing else.
+        assert!((gap - 3e-6).abs() < 1e-15, "gap {gap}");
+        for (a, b) in pos.iter().zip(&before) {
+            assert_eq!((a.x, a.y), (b.x, b.y));
+            assert!((b.z - a.z - 3e-6).abs() < 1e-15);
+        }
+        let lowest = pos
+            .iter()
+            .zip(&radius)
+            .map(|(c, r)| c.z - r)
+            .fold(f64::INFINITY, f64::min);
+        assert!((lowest - base).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_tablet_touching_its_punch_is_left_as_it_is() {
+        let base = 0.0;
+        let radius = [20e-6, 10e-6];
+        // The first sphere overlaps the punch by 0.1 µm.
+        let mut pos = vec![
+            DVec3::new(0.0, 0.0, 20e-6 - 1e-7),
+            DVec3::new(0.0, 0.0, 60e-6),
+        ];
+        let before = pos.clone();
+        assert_eq!(place_on_punch(&mut pos, &radius, base), 0.0);
+        assert_eq!(pos, before);
+        assert_eq!(place_on_punch(&mut [], &[], base), 0.0);
+    }
 }
