@@ -319,7 +319,7 @@ fn a_list_split_into_chunks_gives_the_same_run_bit_for_bit_and_relayouts_when_fu
     // change by a bit: compaction, then a swell update (the swell stage reads the list
     // per chunk too) and more steps.
     let Some(gpu) = common::gpu() else { return };
-    use tabletdem::engine::cpu::SwellStep;
+    use tabletdem::engine::state::SwellStep;
     use tabletdem::physics::swelling::SwellingMaterial;
     let (start, punch) = loose_tablet_under_punch();
     let n = start.particles.len();

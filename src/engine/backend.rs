@@ -216,7 +216,7 @@ impl<'d> Engine<'d> {
 
     /// One update of the swell stage, then a neighbour rebuild (contacts are refreshed
     /// after every update, SPEC §9).
-    pub fn swell(&mut self, step: &cpu::SwellStep<'_>) -> Result<()> {
+    pub fn swell(&mut self, step: &crate::engine::state::SwellStep<'_>) -> Result<()> {
         match &mut self.gpu {
             Some((gpu, g)) => {
                 g.swell(gpu, step)?;

@@ -12,6 +12,10 @@ use std::mem::size_of;
 use glam::{DVec3, Vec4};
 
 use crate::engine::gpu::layout::{GpuEntry, GpuReduction};
+use crate::engine::sizing::{
+    self, CPU_CELLS_PER_PARTICLE, GPU_CELLS_PER_PARTICLE, GPU_LIST_GROWTH,
+    GPU_MIN_ENTRIES_PER_PARTICLE, MIN_CELLS,
+};
 use crate::engine::state::{NeighbourEntry, NUM_WALLS};
 use crate::error::{Error, Result};
 use crate::physics::contact::ContactHistory;
@@ -21,19 +25,8 @@ use crate::physics::contact::ContactHistory;
 /// rounded up for denser tablets.
 pub const NEIGHBOURS_PER_PARTICLE: u64 = 16;
 
-/// Most cells per particle of the CPU cell grid (`engine::cpu::bin`), and the fewest cells
-/// it allows at any N.
-const CPU_CELLS_PER_PARTICLE: u64 = 8;
-const MIN_CELLS: u64 = 64;
-/// Most cells per particle of the GPU's device grid (`engine::gpu::simulation`).
-const GPU_CELLS_PER_PARTICLE: u64 = 4;
-/// The GPU list's capacity over the list it holds (`GROWTH` in `engine::gpu::simulation`).
-const GPU_LIST_GROWTH: f64 = 1.25;
-/// The GPU list's smallest capacity per particle (`MIN_ENTRIES_PER_PARTICLE` there).
-const GPU_MIN_ENTRIES_PER_PARTICLE: u64 = 12;
-/// Particles per workgroup of the GPU's per-particle kernels (`WG`), one reduction partial
-/// each.
-const GPU_WORKGROUP: u64 = 64;
+/// Particles per workgroup of the GPU's per-particle kernels, one reduction partial each.
+const GPU_WORKGROUP: u64 = sizing::GPU_WORKGROUP as u64;
 
 /// Bytes of one engine's state for a run of N particles, by part.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

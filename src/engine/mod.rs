@@ -10,6 +10,7 @@ pub mod cpu;
 pub mod gpu;
 pub mod memory;
 pub mod pipeline;
+pub mod sizing;
 pub mod state;
 
 pub use backend::{Backend, Device, Engine};

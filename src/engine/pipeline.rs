@@ -1,8 +1,8 @@
 //! The stage order of SPEC §11 in one place: `Simulation::step` reads like the algorithm.
 
-use crate::engine::cpu::{self, CellGrid, Diagnostics, WallTotals};
+use crate::engine::cpu::{self, CellGrid, Diagnostics};
 use crate::engine::state::{
-    ForceBalance, NeighbourList, Particles, SimParams, StepForces, Walls, NUM_WALLS,
+    ForceBalance, NeighbourList, Particles, SimParams, StepForces, WallTotals, Walls, NUM_WALLS,
 };
 use crate::physics::contact::ContactHistory;
 use crate::physics::params::PairTable;

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::physics::contact::{ContactHistory, WallLaw};
 use crate::physics::geometry::ContactPoint;
+use crate::physics::swelling::SwellingMaterial;
 
 /// Index of the lower punch in [`Walls`].
 pub const LOWER_PUNCH: usize = 0;
@@ -343,6 +344,30 @@ pub struct SimParams {
     pub contact_point: ContactPoint,
     /// Verlet skin (m).
     pub skin_m: f64,
+}
+
+/// Summed forces on the walls: what the `reduce` stage of either engine gives every step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct WallTotals {
+    /// Total force exerted by the particles on each wall (N).
+    pub force: [DVec3; NUM_WALLS],
+    /// Sum of the radial force magnitudes on the die wall (N).
+    pub die_radial_n: f64,
+    /// Number of particles touching each wall.
+    pub contacts: [u32; NUM_WALLS],
+}
+
+/// Inputs of one swelling update (the `swell` stage of either engine).
+#[derive(Debug, Clone, Copy)]
+pub struct SwellStep<'a> {
+    /// Swelling properties per material index.
+    pub materials: &'a [SwellingMaterial],
+    pub water_density_kg_per_m3: f64,
+    /// Height of the liquid front (m): particles with centres at or above it are wetted.
+    pub front_z_m: f64,
+    /// Process time of the update interval Δtu (s): simulated interval × time scaling.
+    pub interval_s: f64,
+    pub contact_point: ContactPoint,
 }
 
 #[cfg(test)]

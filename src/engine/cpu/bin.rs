@@ -3,6 +3,8 @@
 
 use glam::DVec3;
 
+use crate::engine::sizing::{grid_shape, CPU_CELLS_PER_PARTICLE, MIN_CELLS};
+
 /// Uniform cell grid over the particles' bounding box, with particles sorted by cell.
 #[derive(Debug, Clone, Default)]
 pub struct CellGrid {
@@ -16,10 +18,6 @@ pub struct CellGrid {
     /// Cell of each particle.
     pub cell_of: Vec<u32>,
 }
-
-/// Most cells per particle before the cell size is enlarged (keeps memory bounded when a
-/// few particles fly far away).
-const MAX_CELLS_PER_PARTICLE: f64 = 8.0;
 
 impl CellGrid {
     /// Integer cell coordinates of a position (clamped into the grid).
@@ -44,27 +42,6 @@ impl CellGrid {
     }
 }
 
-/// Cell size (at least `min_cell_m`, enlarged by 1.25 at a time until the grid has at most
-/// `max_cells` cells, and at least 64 are allowed) and cells per axis of a grid over a box of
-/// size `extent`.
-pub fn grid_shape(extent: DVec3, min_cell_m: f64, max_cells: f64) -> (f64, [u64; 3]) {
-    let dims_for = |cell: f64| {
-        [
-            (extent.x / cell).floor() as u64 + 1,
-            (extent.y / cell).floor() as u64 + 1,
-            (extent.z / cell).floor() as u64 + 1,
-        ]
-    };
-    let limit = max_cells.max(64.0);
-    let mut cell = min_cell_m;
-    let mut d = dims_for(cell);
-    while (d[0] * d[1] * d[2]) as f64 > limit {
-        cell *= 1.25;
-        d = dims_for(cell);
-    }
-    (cell, d)
-}
-
 /// Bins `pos` into cells of at least `min_cell_m` (the largest interaction distance).
 pub fn bin(pos: &[DVec3], min_cell_m: f64) -> CellGrid {
     if pos.is_empty() {
@@ -80,7 +57,7 @@ pub fn bin(pos: &[DVec3], min_cell_m: f64) -> CellGrid {
         |(lo, hi), p| (lo.min(*p), hi.max(*p)),
     );
     let extent = (hi - lo).max(DVec3::splat(0.0));
-    let limit = (MAX_CELLS_PER_PARTICLE * pos.len() as f64).max(64.0);
+    let limit = (CPU_CELLS_PER_PARTICLE as f64 * pos.len() as f64).max(MIN_CELLS as f64);
     let (cell, d) = grid_shape(extent, min_cell_m, limit);
     let mut grid = CellGrid {
         origin: lo,

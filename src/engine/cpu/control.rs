@@ -3,7 +3,7 @@
 //! [`crate::engine::Simulation::needs_rebuild`] on the CPU.
 
 use crate::engine::control::{ControlState, Event, Phase, PunchControl};
-use crate::engine::cpu::WallTotals;
+use crate::engine::state::WallTotals;
 use crate::engine::state::{Walls, UPPER_PUNCH};
 
 /// Advances the control state by the step just taken (whose wall totals are `totals`):

@@ -14,5 +14,5 @@ pub use control::control;
 pub use forces::forces;
 pub use integrate::integrate;
 pub use neighbours::neighbours;
-pub use reduce::{diagnostics, force_balance, max_displacement, reduce, Diagnostics, WallTotals};
-pub use swell::{swell, SwellStep};
+pub use reduce::{diagnostics, force_balance, max_displacement, reduce, Diagnostics};
+pub use swell::swell;

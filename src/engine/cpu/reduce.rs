@@ -6,20 +6,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::engine::state::{
-    ForceBalance, NeighbourList, Particles, StepForces, DIE_WALL, NUM_WALLS,
+    ForceBalance, NeighbourList, Particles, StepForces, WallTotals, DIE_WALL,
 };
 use crate::physics::geometry::equivalent_radius;
-
-/// Summed forces on the walls.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
-pub struct WallTotals {
-    /// Total force exerted by the particles on each wall (N).
-    pub force: [DVec3; NUM_WALLS],
-    /// Sum of the radial force magnitudes on the die wall (N).
-    pub die_radial_n: f64,
-    /// Number of particles touching each wall.
-    pub contacts: [u32; NUM_WALLS],
-}
 
 /// Sums the per-particle wall reactions in index order.
 pub fn reduce(forces: &StepForces) -> WallTotals {

@@ -9,22 +9,9 @@
 
 use rayon::prelude::*;
 
-use crate::engine::state::{NeighbourList, Particles, Walls};
+use crate::engine::state::{NeighbourList, Particles, SwellStep, Walls};
 use crate::physics::geometry::{contact_distance, ContactPoint};
-use crate::physics::swelling::{free_fraction, growth_factor, SwellingMaterial};
-
-/// Inputs of one swelling update.
-#[derive(Debug, Clone, Copy)]
-pub struct SwellStep<'a> {
-    /// Swelling properties per material index.
-    pub materials: &'a [SwellingMaterial],
-    pub water_density_kg_per_m3: f64,
-    /// Height of the liquid front (m): particles with centres at or above it are wetted.
-    pub front_z_m: f64,
-    /// Process time of the update interval Δtu (s): simulated interval × time scaling.
-    pub interval_s: f64,
-    pub contact_point: ContactPoint,
-}
+use crate::physics::swelling::{free_fraction, growth_factor};
 
 /// Free surface fraction of particle `i` from its touching contacts and walls.
 pub fn particle_free_fraction(
@@ -99,6 +86,7 @@ mod tests {
     use super::*;
     use crate::engine::cpu::{bin, neighbours};
     use crate::engine::state::die_walls;
+    use crate::physics::swelling::SwellingMaterial;
     use glam::DVec3;
 
     const PH101: SwellingMaterial = SwellingMaterial {

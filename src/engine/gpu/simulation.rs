@@ -21,7 +21,11 @@ use crate::config::SpeedProfile;
 use crate::engine::control::{
     event_code, event_of_code, phase_of_code, ControlState, PunchControl, SPEED_FLOOR_FRACTION,
 };
-use crate::engine::cpu::{bin::grid_shape, WallTotals};
+use crate::engine::sizing::{
+    grid_shape, GPU_CELLS_PER_PARTICLE, GPU_LIST_GROWTH, GPU_MIN_ENTRIES_PER_PARTICLE,
+    GPU_WORKGROUP,
+};
+use crate::engine::state::WallTotals;
 use crate::engine::state::{ForceBalance, NeighbourEntry, NeighbourList, NUM_WALLS};
 use crate::engine::Simulation;
 use crate::error::{Error, Result};
@@ -29,17 +33,17 @@ use crate::error::{Error, Result};
 /// Steps encoded per submission (each ends with a read-back of the control state).
 pub const STEPS_PER_SUBMISSION: u64 = 500;
 /// Workgroup size of the per-particle kernels.
-const WG: u32 = 64;
+const WG: u32 = GPU_WORKGROUP;
 /// Workgroup size (and block length) of the scan.
 const SCAN_BLOCK: u32 = 256;
 /// Most workgroups a grid-stride kernel is dispatched with.
 const MAX_STRIDE_GROUPS: u32 = 4096;
 /// List capacity at upload: this many entries per particle at least.
-const MIN_ENTRIES_PER_PARTICLE: usize = 12;
+const MIN_ENTRIES_PER_PARTICLE: usize = GPU_MIN_ENTRIES_PER_PARTICLE as usize;
 /// Headroom when the list buffers grow.
-const GROWTH: f64 = 1.25;
+const GROWTH: f64 = GPU_LIST_GROWTH;
 /// Most cells per particle of the device grid.
-const MAX_CELLS_PER_PARTICLE: f64 = 4.0;
+const MAX_CELLS_PER_PARTICLE: f64 = GPU_CELLS_PER_PARTICLE as f64;
 /// The device grid's cells are this much larger than the interaction range, so that f32
 /// rounding of cell coordinates cannot separate two interacting particles by two cells.
 const CELL_GUARD: f64 = 1.001;
@@ -1144,7 +1148,7 @@ impl GpuSimulation {
 
     /// One update of the swell stage (shaders/swell.wgsl), then a rebuild of the
     /// neighbour list with the new radii.
-    pub fn swell(&mut self, gpu: &Gpu, step: &crate::engine::cpu::SwellStep<'_>) -> Result<()> {
+    pub fn swell(&mut self, gpu: &Gpu, step: &crate::engine::state::SwellStep<'_>) -> Result<()> {
         if self.tablets() > 1 {
             return Err(Error::Run(
                 "the swell stage runs on a single tablet, not on a GPU batch".into(),
