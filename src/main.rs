@@ -5,16 +5,18 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
+mod cli;
+use cli::{parse_set, parse_stiffnesses, parse_target, BackendArg, FitArg, OrderArg, ScaleArg};
+
 use tabletdem::config::{Config, Setup, MAX_PARTICLES};
 use tabletdem::engine::gpu::Gpu;
 use tabletdem::engine::{Backend, Device};
 use tabletdem::io::packing::write_packing;
 use tabletdem::io::profile::read_profile;
 use tabletdem::protocol::analyze::{analyze, AnalyzeOptions};
-use tabletdem::protocol::bench::Order;
-use tabletdem::protocol::calibrate::{run_calibration, CalibrateOptions, Goal, OneTargetFit};
+use tabletdem::protocol::calibrate::{run_calibration, CalibrateOptions, Goal};
 use tabletdem::protocol::packing::{generate_packing, to_packed};
-use tabletdem::protocol::reproduce::{self, Scale};
+use tabletdem::protocol::reproduce;
 use tabletdem::protocol::run::{
     dt_warning, resume_run, run_compaction, RunOptions, RunSummary, Stages,
 };
@@ -100,8 +102,8 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
         /// Engine for the porosity maps: `auto`, `gpu` or `cpu` (same maps, bit for bit).
-        #[arg(long, value_enum, default_value_t = Backend::Auto)]
-        backend: Backend,
+        #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
+        backend: BackendArg,
     },
     /// Run the article's study: the six formulations with the published and with
     /// tabletdem-calibrated k1/kp, compared with Table 8 and Fig. 6 in reproduction.md
@@ -110,8 +112,8 @@ enum Command {
         /// Size of the tablets: tiny (a smoke test), reduced (2,000 spheres; with converged
         /// disintegrations about 7 h on 2 CPU cores, extrapolated: a GPU job) or full (the
         /// article's tablet, a GPU job).
-        #[arg(long, value_enum, default_value_t = Scale::Reduced)]
-        scale: Scale,
+        #[arg(long, value_enum, default_value_t = ScaleArg::Reduced)]
+        scale: ScaleArg,
         /// Formulations to run, comma-separated (default: all six); the calibration always
         /// runs on ph101_eps15.
         #[arg(long, value_delimiter = ',')]
@@ -143,12 +145,12 @@ enum Command {
         #[arg(long, requires = "profile")]
         final_porosity: Option<f64>,
         /// PRESSURE_MPA:POROSITY — the final porosity to reach at that peak pressure.
-        #[arg(long)]
+        #[arg(long, value_parser = parse_target)]
         target: Vec<tabletdem::protocol::calibrate::Target>,
         /// With one --target: fit a common scale of k1 and kp (their ratio kept) or kp alone;
         /// several --target fit both k1 and kp.
-        #[arg(long, value_enum, default_value_t = OneTargetFit::Scale)]
-        fit: OneTargetFit,
+        #[arg(long, value_enum, default_value_t = FitArg::Scale)]
+        fit: FitArg,
         /// Output directory (default: runs/NAME-calibration-UNIXTIME).
         #[arg(long)]
         output: Option<PathBuf>,
@@ -184,8 +186,8 @@ enum Command {
         /// Particle orders in memory, comma-separated: shuffled (random, as insertion makes
         /// them), spatial (Z order of cells, as the packing stage stores them) and/or
         /// lattice (layer by layer).
-        #[arg(long, value_enum, value_delimiter = ',', default_values_t = vec![Order::Shuffled])]
-        order: Vec<Order>,
+        #[arg(long, value_enum, value_delimiter = ',', default_values_t = vec![OrderArg::Shuffled])]
+        order: Vec<OrderArg>,
         /// Directory for bench.json, bench.csv and bench.svg.
         #[arg(long)]
         output: Option<PathBuf>,
@@ -210,8 +212,8 @@ struct CommonArgs {
     quiet: bool,
     /// Engine: `auto` (a hardware GPU if there is one, else the CPU engine), `gpu` (any
     /// adapter, software ones such as lavapipe included) or `cpu`.
-    #[arg(long, value_enum, default_value_t = Backend::Auto)]
-    backend: Backend,
+    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
+    backend: BackendArg,
 }
 
 #[derive(Args)]
@@ -268,8 +270,8 @@ struct SweepArgs {
     #[arg(long)]
     threads: Option<usize>,
     /// Engine for the runs: `auto`, `gpu` or `cpu` (CPU runs go in parallel).
-    #[arg(long, value_enum, default_value_t = Backend::Auto)]
-    backend: Backend,
+    #[arg(long, value_enum, default_value_t = BackendArg::Auto)]
+    backend: BackendArg,
 }
 
 /// Engines of `tabletdem bench`.
@@ -453,11 +455,11 @@ fn execute(cli: Cli) -> Result<()> {
                 let steps = steps_for(n, budget);
                 for &order in &order {
                     if engines != BenchEngines::Gpu {
-                        rows.push(bench_cpu(&setup, n, steps, order)?);
+                        rows.push(bench_cpu(&setup, n, steps, order.into())?);
                         eprintln!("{}", line(&rows[rows.len() - 1]));
                     }
                     if let Some(g) = &gpu {
-                        rows.push(bench_gpu(g, &setup, n, steps, stages, order)?);
+                        rows.push(bench_gpu(g, &setup, n, steps, stages, order.into())?);
                         eprintln!("{}", line(&rows[rows.len() - 1]));
                     }
                 }
@@ -586,7 +588,7 @@ fn execute(cli: Cli) -> Result<()> {
                 }
                 None => Goal::Targets {
                     targets: target,
-                    one: fit,
+                    one: fit.into(),
                 },
             };
             let output = output
@@ -595,7 +597,7 @@ fn execute(cli: Cli) -> Result<()> {
                 output: output.clone(),
                 force,
                 progress: !common.quiet,
-                backend: common.backend,
+                backend: common.backend.into(),
             };
             let cal = run_calibration(&setup, &goal, &opts)?;
             println!(
@@ -616,13 +618,13 @@ fn execute(cli: Cli) -> Result<()> {
             common,
         } => {
             threads(common.threads)?;
-            let output = output.unwrap_or_else(|| reproduce::default_output(scale));
+            let output = output.unwrap_or_else(|| reproduce::default_output(scale.into()));
             let r = reproduce::reproduce(&reproduce::ReproduceOptions {
                 output: output.clone(),
                 force,
                 progress: !common.quiet,
-                backend: common.backend,
-                scale,
+                backend: common.backend.into(),
+                scale: scale.into(),
                 formulations,
                 calibrated,
                 published_only,
@@ -654,7 +656,7 @@ fn execute(cli: Cli) -> Result<()> {
                 output,
                 force,
                 config,
-                backend,
+                backend: backend.into(),
             };
             let s = analyze(&opts)?;
             println!(
@@ -679,7 +681,7 @@ fn execute(cli: Cli) -> Result<()> {
                 ));
             }
             threads(common.threads)?;
-            let (summary, dir) = resume_run(&checkpoint, common.backend, !common.quiet)?;
+            let (summary, dir) = resume_run(&checkpoint, common.backend.into(), !common.quiet)?;
             print_summary(&summary, &dir);
             Ok(())
         }
@@ -716,7 +718,7 @@ fn execute(cli: Cli) -> Result<()> {
             if output.exists() && !force {
                 return Err(Error::OutputExists(output));
             }
-            let device = Device::open(common.backend)?;
+            let device = Device::open(common.backend.into())?;
             if !common.quiet {
                 eprintln!("engine: {}", device.describe());
             }
@@ -745,7 +747,7 @@ fn run_command(config: Option<&Path>, run: RunArgs, stages: Stages) -> Result<()
         force: run.force,
         progress: !run.common.quiet,
         packing_file: run.packing,
-        backend: run.common.backend,
+        backend: run.common.backend.into(),
         stages,
     };
     let summary = match run_compaction(&setup, &opts) {
@@ -812,7 +814,7 @@ fn sweep_command(a: SweepArgs) -> Result<()> {
             }
         };
         let plan = SweepPlan::read(&dir)?;
-        let out = sweep::run_task(&dir, &plan, index, a.backend)?;
+        let out = sweep::run_task(&dir, &plan, index, a.backend.into())?;
         println!("sweep run {index} → {}", out.display());
         return Ok(());
     }
@@ -847,7 +849,7 @@ fn sweep_command(a: SweepArgs) -> Result<()> {
         let dir = std::fs::canonicalize(&dir).map_err(|e| Error::io("open", &dir, e))?;
         let exe =
             std::env::current_exe().map_err(|e| Error::io("find", Path::new("tabletdem"), e))?;
-        let script = sweep::write_slurm_script(&dir, &plan, &exe, a.backend)?;
+        let script = sweep::write_slurm_script(&dir, &plan, &exe, a.backend.into())?;
         println!(
             "{} runs planned in {}: submit with `sbatch {}`, then `tabletdem sweep --collect {}`",
             plan.runs.len(),
@@ -858,7 +860,7 @@ fn sweep_command(a: SweepArgs) -> Result<()> {
         return Ok(());
     }
     eprintln!("sweep: {} runs into {}", plan.runs.len(), dir.display());
-    let results = sweep::run_all(&dir, &plan, a.backend);
+    let results = sweep::run_all(&dir, &plan, a.backend.into());
     let t = sweep::collect(&dir)?;
     print_sweep(&dir, &t);
     let failed: Vec<String> = results
@@ -887,33 +889,4 @@ fn print_sweep(dir: &Path, t: &tabletdem::protocol::sweep::SweepTable) {
     if !t.missing.is_empty() {
         println!("  not finished: {}", t.missing.join(", "));
     }
-}
-
-/// `KEY=V1,V2,…` (`sweep --set`).
-fn parse_set(s: &str) -> std::result::Result<(String, Vec<String>), String> {
-    let (key, values) = s
-        .split_once('=')
-        .ok_or_else(|| format!("{s:?} is not KEY=V1,V2,… (a config key and its values)"))?;
-    let key = key.trim();
-    if key.is_empty() {
-        return Err(format!("{s:?} has no key before '='"));
-    }
-    let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
-    if values.iter().any(String::is_empty) {
-        return Err(format!("{s:?}: a value is empty (KEY=V1,V2,…)"));
-    }
-    Ok((key.to_string(), values))
-}
-
-/// `K1:KP` in N/m (`--calibrated`).
-fn parse_stiffnesses(s: &str) -> std::result::Result<(f64, f64), String> {
-    let (k1, kp) = s
-        .split_once(':')
-        .ok_or_else(|| format!("{s:?} is not K1:KP (two stiffnesses in N/m)"))?;
-    let parse = |v: &str| {
-        v.trim()
-            .parse::<f64>()
-            .map_err(|_| format!("{v:?} is not a number (K1:KP in N/m)"))
-    };
-    Ok((parse(k1)?, parse(kp)?))
 }

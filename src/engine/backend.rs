@@ -12,8 +12,8 @@ use crate::engine::state::{ForceBalance, Walls};
 use crate::engine::Simulation;
 use crate::error::{Error, Result};
 
-/// Which engine to run (`--backend`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
+/// Which engine to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
     /// The best hardware GPU adapter if there is one, else the CPU engine (a software

@@ -139,7 +139,7 @@ pub fn lattice_tablet_shaped(
 }
 
 /// The particles' order in memory.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Order {
     /// Random: a packing's insertion order, or a packing file's order when it is random.

@@ -93,7 +93,7 @@ pub struct Candidate {
 }
 
 /// What a calibration fits without a measured profile, with one target.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum OneTargetFit {
     /// A common factor of k1 and kp (their ratio kept).
@@ -107,28 +107,6 @@ pub enum OneTargetFit {
 pub struct Target {
     pub pressure_mpa: f64,
     pub porosity: f64,
-}
-
-impl std::str::FromStr for Target {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Target, String> {
-        let bad = || format!("{s:?}: expected PRESSURE_MPA:POROSITY, e.g. 170:0.146");
-        let (p, e) = s.split_once(':').ok_or_else(bad)?;
-        let (p, e): (f64, f64) = (
-            p.trim().parse().map_err(|_| bad())?,
-            e.trim().parse().map_err(|_| bad())?,
-        );
-        if !(p.is_finite() && p > 0.0) {
-            return Err(format!("{s:?}: the pressure must be positive (MPa)"));
-        }
-        if !(0.0..1.0).contains(&e) {
-            return Err(format!("{s:?}: the porosity must be a fraction in [0, 1)"));
-        }
-        Ok(Target {
-            pressure_mpa: p,
-            porosity: e,
-        })
-    }
 }
 
 /// What to calibrate against.
@@ -1820,21 +1798,6 @@ mod tests {
         let e = found.unwrap_err().to_string();
         assert!(e.contains("every candidate"), "{e}");
         assert_eq!(ran.len(), 3, "{ran:?}");
-    }
-
-    #[test]
-    fn targets_parse_and_bad_ones_say_why() {
-        let t: Target = "170:0.146".parse().unwrap();
-        assert_eq!((t.pressure_mpa, t.porosity), (170.0, 0.146));
-        for (bad, why) in [
-            ("170", "expected PRESSURE_MPA:POROSITY"),
-            ("x:0.1", "expected"),
-            ("-5:0.1", "pressure must be positive"),
-            ("170:1.5", "porosity must be a fraction"),
-        ] {
-            let e = bad.parse::<Target>().unwrap_err();
-            assert!(e.contains(why), "{bad}: {e}");
-        }
     }
 
     #[test]

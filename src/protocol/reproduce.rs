@@ -107,7 +107,7 @@ fn article_config(name: &str) -> Option<&'static str> {
 }
 
 /// The size of the study.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Scale {
     /// 400 spheres per tablet, 2 s of swelling: a smoke test of the whole study (minutes).
