@@ -1,13 +1,15 @@
 //! The command line's own types: the value enums of its flags (the library's `Backend`,
 //! `Scale`, `Order` and `OneTargetFit` carry no clap derive) and the parsers of its argument
 //! syntaxes (`KEY=V1,V2,…`, `K1:KP`, `PRESSURE_MPA:POROSITY`). Nothing here is physics: each
-//! turns what the user typed into the library's value, or says in one line why it cannot.
+//! turns what the user typed into the library's value, or says in one line why it cannot;
+//! [`describe`] turns a library error back into the flags that caused it.
 
 use clap::ValueEnum;
 use tabletdem::engine::Backend;
 use tabletdem::protocol::bench::Order;
 use tabletdem::protocol::calibrate::{OneTargetFit, Target};
 use tabletdem::protocol::reproduce::Scale;
+use tabletdem::Error;
 
 /// `--backend`: which engine to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -142,6 +144,28 @@ pub fn parse_stiffnesses(s: &str) -> Result<(f64, f64), String> {
     Ok((parse(k1)?, parse(kp)?))
 }
 
+/// The line the command prints for an error. The library names a run option by its bare
+/// name (`backend = gpu`) and gives no command-line advice; here an option becomes the flag
+/// that sets it (the flag is the option's name with dashes), and the errors a command-line
+/// user can act on get the flags that act on them.
+pub fn describe(e: &Error) -> String {
+    match e {
+        Error::Option {
+            option,
+            value,
+            allowed,
+        } => format!(
+            "option error: --{} = {value}: {allowed}",
+            option.replace('_', "-")
+        ),
+        Error::OutputExists(_) => format!("{e}: choose another --output or pass --force"),
+        Error::Device(_) => {
+            format!("{e} (`tabletdem resume RUN --backend cpu` goes on on the CPU)")
+        }
+        _ => e.to_string(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -159,6 +183,28 @@ mod tests {
             let e = parse_target(bad).unwrap_err();
             assert!(e.contains(why), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn library_errors_are_told_in_flags() {
+        let e = Error::option("particles", 0, "at least 1 particle");
+        assert_eq!(
+            e.to_string(),
+            "option error: particles = 0: at least 1 particle"
+        );
+        assert_eq!(
+            describe(&e),
+            "option error: --particles = 0: at least 1 particle"
+        );
+        let e = Error::OutputExists("runs/x".into());
+        assert!(!e.to_string().contains("--"), "{e}");
+        assert!(describe(&e).ends_with("choose another --output or pass --force"));
+        let e = Error::Device("device lost".into());
+        assert!(!e.to_string().contains("--"), "{e}");
+        assert!(describe(&e).contains("--backend cpu"));
+        // Everything else is the library's own line.
+        let e = Error::invalid("numerics.dt_s", 0, "positive");
+        assert_eq!(describe(&e), e.to_string());
     }
 
     #[test]

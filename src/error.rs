@@ -16,6 +16,15 @@ pub enum Error {
         value: String,
         allowed: String,
     },
+    /// A run option — what a caller sets beside the config (the engine, the tablet file,
+    /// a benchmark's sizes, a calibration's targets) — outside what is allowed. `option` is
+    /// its name (the command line's flag without its dashes, `backend`, `from`, …).
+    #[error("option error: {option} = {value}: {allowed}")]
+    Option {
+        option: &'static str,
+        value: String,
+        allowed: String,
+    },
     /// The TOML text could not be parsed into a configuration.
     #[error("config error in {path}{location}: {message}")]
     Parse {
@@ -35,18 +44,13 @@ pub enum Error {
         source: std::io::Error,
     },
     /// An output directory that would be overwritten.
-    #[error(
-        "output directory {0} exists and is not empty: choose another --output or pass --force"
-    )]
+    #[error("output directory {0} exists and is not empty")]
     OutputExists(PathBuf),
     /// A run that failed physically (blow-up, particle escape, …).
     #[error("run failed: {0}")]
     Run(String),
     /// The GPU reported an error or was lost (driver reset, device removed, out of memory).
-    #[error(
-        "GPU device failed: {0}; the run stopped, its checkpoints are kept \
-         (`tabletdem resume RUN --backend cpu` goes on on the CPU)"
-    )]
+    #[error("GPU device failed: {0}; the run stopped, its checkpoints are kept")]
     Device(String),
     /// A checkpoint file that is truncated, corrupted, of another format version or of
     /// another run.
@@ -65,6 +69,19 @@ pub enum Error {
 }
 
 impl Error {
+    /// Shorthand for [`Error::Option`].
+    pub fn option(
+        option: &'static str,
+        value: impl std::fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
+        Error::Option {
+            option,
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+
     /// Shorthand for [`Error::Invalid`].
     pub fn invalid(
         field: impl Into<String>,

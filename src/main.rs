@@ -784,7 +784,7 @@ fn main() -> ExitCode {
             ExitCode::from(EXIT_INTERRUPTED)
         }
         Err(e) => {
-            eprintln!("error: {e}");
+            eprintln!("error: {}", cli::describe(&e));
             ExitCode::from(2)
         }
     }
@@ -865,7 +865,7 @@ fn sweep_command(a: SweepArgs) -> Result<()> {
     print_sweep(&dir, &t);
     let failed: Vec<String> = results
         .into_iter()
-        .filter_map(|(name, r)| r.err().map(|e| format!("{name}: {e}")))
+        .filter_map(|(name, r)| r.err().map(|e| format!("{name}: {}", cli::describe(&e))))
         .collect();
     if failed.is_empty() {
         Ok(())

@@ -48,11 +48,11 @@ impl Device {
         match (backend, gpu) {
             (Backend::Cpu, _) | (Backend::Auto, None) => Ok(Device::Cpu),
             (_, Some(g)) => Ok(Device::Gpu(Box::new(g))),
-            (Backend::Gpu, None) => Err(Error::invalid(
-                "--backend",
+            (Backend::Gpu, None) => Err(Error::option(
+                "backend",
                 "gpu",
                 "a GPU adapter, and none was found (`tabletdem devices` lists what wgpu \
-                 sees; --backend cpu runs the CPU engine, auto picks whichever is there)",
+                 sees; the cpu backend runs the CPU engine, auto picks whichever is there)",
             )),
         }
     }
@@ -261,7 +261,7 @@ mod tests {
         let e = Device::choose(Backend::Gpu, None).err().expect("an error");
         let text = e.to_string();
         assert!(
-            text.contains("--backend = gpu") && text.contains("none was found"),
+            text.contains("backend = gpu") && text.contains("none was found"),
             "{text}"
         );
         assert!(matches!(

@@ -49,7 +49,7 @@ pub fn lattice_tablet_shaped(
     height_over_radius: f64,
 ) -> Result<Simulation> {
     if n == 0 {
-        return Err(Error::invalid("--particles", 0, "at least 1 particle"));
+        return Err(Error::option("particles", 0, "at least 1 particle"));
     }
     if !(height_over_radius.is_finite() && height_over_radius > 0.0) {
         return Err(Error::invalid(

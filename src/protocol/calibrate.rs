@@ -1052,7 +1052,7 @@ pub fn fit_targets(targets: &[Target], start: (f64, f64), eval: &mut Evaluate) -
 pub fn check_goal(goal: &Goal) -> Result<()> {
     match goal {
         Goal::Targets { targets, .. } if targets.is_empty() => {
-            Err(Error::invalid("--target", "none", "give at least one"))
+            Err(Error::option("target", "none", "give at least one"))
         }
         _ => Ok(()),
     }

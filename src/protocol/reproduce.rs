@@ -138,8 +138,8 @@ impl Scale {
 /// written in every output.
 pub fn scaled_config(name: &str, scale: Scale) -> Result<Config> {
     let text = article_config(name).ok_or_else(|| {
-        Error::invalid(
-            "--formulations",
+        Error::option(
+            "formulations",
             name,
             format!(
                 "one of {}",
@@ -343,8 +343,8 @@ pub fn reproduce(opts: &ReproduceOptions) -> Result<Reproduction> {
     let base = calibration_config.validate()?;
     if let Some((k1, kp)) = opts.calibrated {
         if !(k1.is_finite() && k1 > 0.0 && kp.is_finite() && kp > 0.0) {
-            return Err(Error::invalid(
-                "--calibrated",
+            return Err(Error::option(
+                "calibrated",
                 format!("{k1}:{kp}"),
                 "K1:KP, both positive stiffnesses in N/m",
             ));

@@ -163,7 +163,7 @@ pub fn check_gpu_bindings(n_particles: u64, max_binding_bytes: u64) -> Result<()
                 "at most about {} particles on this GPU: its largest storage binding \
                  ({:.1} MiB) must hold the wall contact histories, {per_particle} bytes a \
                  particle ({:.1} MiB here; the neighbour list is split across bindings, \
-                 these are not); use --backend cpu",
+                 these are not); use the CPU backend",
                 max_binding_bytes / per_particle,
                 max_binding_bytes as f64 / MIB,
                 needed as f64 / MIB
@@ -212,10 +212,10 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
     };
     let named = named_packing(setup, opts.packing_file.as_deref(), placement)?;
     if opts.stages == Stages::SwellOnly && named.is_none() {
-        return Err(Error::invalid(
-            "--from",
+        return Err(Error::option(
+            "from",
             "unset",
-            "tabletdem swell --from needs a packing file (an ejected tablet)",
+            "a disintegration alone needs a packing file (an ejected tablet)",
         ));
     }
     let device = Device::open(opts.backend)?;
