@@ -250,3 +250,89 @@ fn the_report_loads_and_shows_every_figure() {
         );
     }
 }
+
+/// Every text node of an SVG document, which must parse as XML.
+fn svg_texts(path: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let doc = roxmltree::Document::parse(&text)
+        .unwrap_or_else(|e| panic!("{} is not well-formed XML: {e}", path.display()));
+    assert_eq!(
+        doc.root_element().tag_name().name(),
+        "svg",
+        "{}",
+        path.display()
+    );
+    doc.descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .map(|n| {
+            n.descendants()
+                .filter(|t| t.is_text())
+                .filter_map(|t| t.text())
+                .collect::<String>()
+        })
+        .collect()
+}
+
+#[test]
+fn every_plot_parses_as_xml_and_shows_its_axis_labels() {
+    // Each figure of the quick-start's report and the x and y labels it must carry (units
+    // in the label). A plot that is not listed here fails: a new figure names its axes.
+    let labels: &[(&str, &str, &str)] = &[
+        ("plots/compaction_forces.svg", "time (ms)", "force (N)"),
+        ("plots/compaction_porosity.svg", "time (ms)", "porosity"),
+        (
+            "plots/compaction_pressure.svg",
+            "time (ms)",
+            "pressure (MPa)",
+        ),
+        ("plots/swelling_forces.svg", "time (s)", "normal force (mN)"),
+        ("plots/swelling_porosity.svg", "time (s)", "porosity"),
+        (
+            "plots/swelling_t_star.svg",
+            "T* = t·D/H0²",
+            "normalised swelling",
+        ),
+        (
+            "pores/mean_pore_size.svg",
+            "time (s)",
+            "mean pore-body diameter (µm)",
+        ),
+        ("pores/ps_ratio_front.svg", "front depth (mm)", "PS/PS0 (–)"),
+        (
+            "pores/ps_ratio_profile.svg",
+            "PS/PS0 (–)",
+            "height above the base (mm)",
+        ),
+        (
+            "pores/psd.svg",
+            "pore-body diameter (µm)",
+            "probability density (1/µm)",
+        ),
+    ];
+    let dir = run_dir();
+    let mut found = Vec::new();
+    for sub in ["plots", "pores"] {
+        for entry in std::fs::read_dir(dir.join(sub)).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "svg") {
+                found.push(format!(
+                    "{sub}/{}",
+                    path.file_name().unwrap().to_string_lossy()
+                ));
+            }
+        }
+    }
+    found.sort();
+    let mut listed: Vec<String> = labels.iter().map(|(f, _, _)| f.to_string()).collect();
+    listed.sort();
+    assert_eq!(found, listed, "the run's plots against the labelled list");
+    for (file, x, y) in labels {
+        let texts = svg_texts(&dir.join(file));
+        for label in [x, y] {
+            assert!(
+                texts.iter().any(|t| t.trim() == *label),
+                "{file}: no axis label {label:?} among its texts {texts:?}"
+            );
+        }
+    }
+}
