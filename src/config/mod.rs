@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::physics::contact::WallLaw;
 use crate::physics::geometry::ContactPoint;
-use crate::physics::params::{MaterialContact, PairTable};
+use crate::physics::params::{ContactRatios, MaterialContact, PairTable};
 use crate::physics::timestep::{
     check_time_step, critical_time_step, mass_scaling_for, StepCheck, DT_REFUSE_FRACTION,
     DT_WARN_FRACTION,
@@ -544,8 +544,13 @@ pub struct Material {
 impl Material {
     /// Mass of a sphere of diameter `d_m` of this material (kg).
     pub fn sphere_mass(&self, d_m: f64) -> f64 {
-        self.density_kg_per_m3 * std::f64::consts::PI / 6.0 * d_m.powi(3)
+        sphere_mass(self.density_kg_per_m3, d_m)
     }
+}
+
+/// Mass of a sphere of diameter `d_m` and density `density_kg_per_m3` (kg).
+fn sphere_mass(density_kg_per_m3: f64, d_m: f64) -> f64 {
+    density_kg_per_m3 * std::f64::consts::PI / 6.0 * d_m.powi(3)
 }
 
 /// A validated configuration, ready to run.
@@ -1175,7 +1180,21 @@ impl Config {
             d10 * d_m * self.sizes.tail_min_over_d10,
             d90 * d_m * self.sizes.tail_max_over_d90,
         );
-        let mut material = Material {
+        let g0_ns_per_m = o.g0_ns_per_m.or(c.g0_ns_per_m);
+        if let Some(g) = g0_ns_per_m {
+            non_negative(&f("contact.g0_ns_per_m"), g)?;
+        }
+        let ratios = ContactRatios {
+            kc_over_k1: kc_over,
+            phi_f,
+            ks_over_k1: ks_over,
+            g0_ns_per_m,
+            damping_ratio: zeta,
+            friction_angle_rad: phi,
+        };
+        // G0 from the damping ratio on the median pair (unless given).
+        let m50 = sphere_mass(density, d50 * d_m);
+        let material = Material {
             name: spec.name.clone(),
             d10_m: d10 * d_m,
             d50_m: d50 * d_m,
@@ -1183,25 +1202,8 @@ impl Config {
             density_kg_per_m3: density,
             q_max,
             diffusion_m2_per_s: diffusion * 1e-12,
-            contact: MaterialContact {
-                k1,
-                kp,
-                kc: kc_over * k1,
-                phi_f,
-                ks: ks_over * k1,
-                g0: 0.0,
-                friction_angle_rad: phi,
-            },
+            contact: MaterialContact::derive(k1, kp, &ratios, m50),
             size,
-        };
-        // G0 from the damping ratio on the median pair: 2ζ·sqrt(k1·m*), m* = m50/2.
-        let m50 = material.sphere_mass(material.d50_m);
-        material.contact.g0 = match o.g0_ns_per_m.or(c.g0_ns_per_m) {
-            Some(g) => {
-                non_negative(&f("contact.g0_ns_per_m"), g)?;
-                g
-            }
-            None => 2.0 * zeta * (k1 * 0.5 * m50).sqrt(),
         };
         Ok(material)
     }

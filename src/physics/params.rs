@@ -21,6 +21,43 @@ pub struct MaterialContact {
     pub friction_angle_rad: f64,
 }
 
+/// The ratios a configuration gives a material's contact in (SPEC §4): everything but k1
+/// and kp relative to k1, and the damping as a ratio or as G0 itself.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactRatios {
+    pub kc_over_k1: f64,
+    pub phi_f: f64,
+    pub ks_over_k1: f64,
+    /// G0 (N·s/m) when given, else the damping ratio ζ sets it ([`damping_g0`]).
+    pub g0_ns_per_m: Option<f64>,
+    pub damping_ratio: f64,
+    pub friction_angle_rad: f64,
+}
+
+/// G0 (N·s/m) that gives the damping ratio `zeta` on the median pair of a material, whose
+/// spheres weigh `median_mass_kg`: 2ζ·√(k1·m*) with the pair's reduced mass m* = m50/2.
+pub fn damping_g0(zeta: f64, k1: f64, median_mass_kg: f64) -> f64 {
+    2.0 * zeta * (k1 * 0.5 * median_mass_kg).sqrt()
+}
+
+impl MaterialContact {
+    /// A material's contact from k1, kp and the ratios of its configuration: kc = (kc/k1)·k1,
+    /// ks = (ks/k1)·k1, G0 as given or from the damping ratio on the median pair.
+    pub fn derive(k1: f64, kp: f64, r: &ContactRatios, median_mass_kg: f64) -> MaterialContact {
+        MaterialContact {
+            k1,
+            kp,
+            kc: r.kc_over_k1 * k1,
+            phi_f: r.phi_f,
+            ks: r.ks_over_k1 * k1,
+            g0: r
+                .g0_ns_per_m
+                .unwrap_or_else(|| damping_g0(r.damping_ratio, k1, median_mass_kg)),
+            friction_angle_rad: r.friction_angle_rad,
+        }
+    }
+}
+
 /// Combined parameters of one contact (pair or particle–wall).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PairParams {
@@ -131,6 +168,28 @@ impl PairTable {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_material_contact_follows_from_k1_and_its_ratios() {
+        // ζ = 0.05 on spheres of 2e-9 kg (m* = 1e-9 kg) at k1 = 1e4 N/m:
+        // G0 = 2·0.05·√(1e4·1e-9) = 0.1·√1e-5 = 3.16228e-4 N·s/m.
+        assert!((damping_g0(0.05, 1e4, 2e-9) - 3.162_277_660_168_379_5e-4).abs() < 1e-18);
+        let mut r = ContactRatios {
+            kc_over_k1: 0.1,
+            phi_f: 0.999,
+            ks_over_k1: 0.2,
+            g0_ns_per_m: None,
+            damping_ratio: 0.05,
+            friction_angle_rad: 0.41,
+        };
+        let c = MaterialContact::derive(1e4, 1.4e5, &r, 2e-9);
+        assert_eq!((c.k1, c.kp, c.kc, c.ks), (1e4, 1.4e5, 1e3, 2e3));
+        assert_eq!((c.phi_f, c.friction_angle_rad), (0.999, 0.41));
+        assert_eq!(c.g0, damping_g0(0.05, 1e4, 2e-9));
+        // A given G0 wins over the damping ratio.
+        r.g0_ns_per_m = Some(7e-4);
+        assert_eq!(MaterialContact::derive(1e4, 1.4e5, &r, 2e-9).g0, 7e-4);
+    }
 
     fn mat(k1: f64, phi: f64) -> MaterialContact {
         MaterialContact {
