@@ -286,33 +286,44 @@ pub fn run_all(dir: &Path, plan: &SweepPlan, backend: Backend) -> Vec<(String, R
     }
 }
 
-/// A job-array script for Slurm: task i runs combination i of the plan in `dir` with the
-/// binary `exe` (`sweep --task DIR`, the index from `SLURM_ARRAY_TASK_ID`).
-pub fn slurm_script(dir: &Path, plan: &SweepPlan, exe: &Path, backend: Backend) -> String {
-    let backend = match backend {
-        Backend::Auto => "auto",
-        Backend::Gpu => "gpu",
-        Backend::Cpu => "cpu",
-    };
-    let q = |p: &Path| format!("'{}'", p.display().to_string().replace('\'', "'\\''"));
+/// The shell commands a Slurm array script runs: the caller's command line, which this
+/// library does not know (the binary composes them from its own flags).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ArrayCommands {
+    /// Runs one combination of the plan, its index from `SLURM_ARRAY_TASK_ID` (the
+    /// script `exec`s it).
+    pub task: String,
+    /// Builds the table from the finished runs (named in the script's header for the user).
+    pub collect: String,
+}
+
+/// `p` quoted for a POSIX shell (single quotes; a single quote inside closes, escapes and
+/// reopens them).
+pub fn shell_quote(p: &Path) -> String {
+    format!("'{}'", p.display().to_string().replace('\'', "'\\''"))
+}
+
+/// A job-array script for Slurm: task i runs combination i of the plan in `dir`
+/// (`commands.task`, the index from `SLURM_ARRAY_TASK_ID`).
+pub fn slurm_script(dir: &Path, plan: &SweepPlan, commands: &ArrayCommands) -> String {
     format!(
         "#!/bin/bash\n\
          # tabletdem sweep of {origin}: {n} runs, one array task each (sweep.json lists them).\n\
-         # Submit with `sbatch {script}`; afterwards `tabletdem sweep --collect {dir}` builds\n\
+         # Submit with `sbatch {script}`; afterwards `{collect}` builds\n\
          # the table and plots from the runs that have finished.\n\
          #SBATCH --job-name=tabletdem-sweep\n\
          #SBATCH --array=0-{last}\n\
          #SBATCH --output={dir_raw}/slurm-%A_%a.out\n\
          #SBATCH --cpus-per-task=2\n\
          set -euo pipefail\n\
-         exec {exe} sweep --task {dir} --backend {backend} --threads \"${{SLURM_CPUS_PER_TASK:-2}}\"\n",
+         exec {task}\n",
         origin = plan.origin,
         n = plan.runs.len(),
-        script = q(&dir.join("sweep.sbatch")),
-        dir = q(dir),
+        script = shell_quote(&dir.join("sweep.sbatch")),
+        collect = commands.collect,
         dir_raw = dir.display(),
         last = plan.runs.len() - 1,
-        exe = q(exe),
+        task = commands.task,
     )
 }
 
@@ -320,11 +331,10 @@ pub fn slurm_script(dir: &Path, plan: &SweepPlan, exe: &Path, backend: Backend) 
 pub fn write_slurm_script(
     dir: &Path,
     plan: &SweepPlan,
-    exe: &Path,
-    backend: Backend,
+    commands: &ArrayCommands,
 ) -> Result<PathBuf> {
     let path = dir.join("sweep.sbatch");
-    write_atomic(&path, slurm_script(dir, plan, exe, backend).as_bytes())?;
+    write_atomic(&path, slurm_script(dir, plan, commands).as_bytes())?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
