@@ -190,25 +190,12 @@ impl Calibration {
     }
 }
 
-/// The config with `[contact]` k1 and kp set, validated. Refuses materials that override
-/// either (the calibration fits the shared values).
+/// The config with `[contact]` k1 and kp set ([`Config::with_contact`]), as a compaction
+/// candidate, validated.
 pub fn with_stiffness(config: &Config, k1: f64, kp: f64) -> Result<Setup> {
-    if let Some(m) = config.materials.iter().find(|m| {
-        m.contact
-            .as_ref()
-            .is_some_and(|c| c.k1_n_per_m.is_some() || c.kp_n_per_m.is_some())
-    }) {
-        return Err(Error::invalid(
-            format!("materials.{}.contact", m.name),
-            "k1_n_per_m/kp_n_per_m set",
-            "calibration fits [contact] k1_n_per_m and kp_n_per_m: remove the per-material values",
-        ));
-    }
-    let mut c = config.clone();
+    let mut c = config.with_contact(k1, kp)?;
     // Candidates are compactions only.
     c.swelling.enabled = false;
-    c.contact.k1_n_per_m = k1;
-    c.contact.kp_n_per_m = kp;
     // A stiffer candidate needs a shorter step: the config's dt where stable, else
     // STIFF_DT_OVER_TC of the candidate's critical step (recorded with the candidate).
     let dt = c.numerics.dt_s;

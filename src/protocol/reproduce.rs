@@ -452,9 +452,7 @@ pub fn reproduce(opts: &ReproduceOptions) -> Result<Reproduction> {
             .expect("a checked formulation");
         row.published = attempt("published", run(config, "published"), &mut row.failed)?;
         if let Ok(fit) = &calibrated {
-            let mut c = config.clone();
-            c.contact.k1_n_per_m = fit.k1_n_per_m;
-            c.contact.kp_n_per_m = fit.kp_n_per_m;
+            let c = config.with_contact(fit.k1_n_per_m, fit.kp_n_per_m)?;
             row.calibrated = attempt("calibrated", run(&c, "calibrated"), &mut row.failed)?;
         }
     }

@@ -1,0 +1,204 @@
+//! The first step of validation: every field of a [`Config`] on its own (finite, in range,
+//! consistent with the fields it depends on), before anything is resolved.
+
+use super::*;
+
+impl Config {
+    /// Checks the fields of every section but `[swelling]`, `[[materials]]` and
+    /// `[formulation]` (those are checked as they are resolved).
+    pub(super) fn check_fields(&self) -> Result<()> {
+        let c = &self.contact;
+        positive("contact.k1_n_per_m", c.k1_n_per_m)?;
+        positive("contact.kp_n_per_m", c.kp_n_per_m)?;
+        if c.kp_n_per_m <= c.k1_n_per_m {
+            return Err(Error::invalid(
+                "contact.kp_n_per_m",
+                c.kp_n_per_m,
+                format!("must be greater than contact.k1_n_per_m = {}", c.k1_n_per_m),
+            ));
+        }
+        non_negative("contact.kc_over_k1", c.kc_over_k1)?;
+        in_range("contact.phi_f", c.phi_f, 0.0, 1.0)?;
+        non_negative("contact.ks_over_k1", c.ks_over_k1)?;
+        non_negative("contact.damping_ratio", c.damping_ratio)?;
+        if let Some(g) = c.g0_ns_per_m {
+            non_negative("contact.g0_ns_per_m", g)?;
+        }
+        in_range_open_top("contact.local_damping", c.local_damping, 0.0, 1.0)?;
+        if let Some(a) = c.wall_friction_angle_rad {
+            friction_angle("contact.wall_friction_angle_rad", a)?;
+        }
+
+        let d = &self.die;
+        positive("die.radius_m", d.radius_m)?;
+        positive("die.height_m", d.height_m)?;
+
+        let s = &self.sizes;
+        in_range_open("sizes.tail_min_over_d10", s.tail_min_over_d10, 0.0, 1.0)?;
+        if !(s.tail_max_over_d90.is_finite() && s.tail_max_over_d90 > 1.0) {
+            return Err(Error::invalid(
+                "sizes.tail_max_over_d90",
+                s.tail_max_over_d90,
+                "must be a finite number greater than 1",
+            ));
+        }
+
+        let p = &self.packing;
+        in_range_open(
+            "packing.insertion_solid_fraction",
+            p.insertion_solid_fraction,
+            0.0,
+            0.4,
+        )?;
+        in_range_open(
+            "packing.impact_overlap_fraction",
+            p.impact_overlap_fraction,
+            0.0,
+            0.5,
+        )?;
+        in_range_open(
+            "packing.weight_overlap_fraction",
+            p.weight_overlap_fraction,
+            0.0,
+            0.1,
+        )?;
+        in_range_open_top(
+            "packing.settle_local_damping",
+            p.settle_local_damping,
+            0.0,
+            1.0,
+        )?;
+        in_range_open(
+            "packing.settle_speed_fraction",
+            p.settle_speed_fraction,
+            0.0,
+            1.0,
+        )?;
+        if p.max_settle_steps == 0 {
+            return Err(Error::invalid(
+                "packing.max_settle_steps",
+                0,
+                "must be at least 1",
+            ));
+        }
+        if let Some(f) = &p.file {
+            if !f.is_file() {
+                return Err(Error::invalid(
+                    "packing.file",
+                    format!("{:?}", f.display().to_string()),
+                    "must name a readable packing CSV (id,x,y,z,r,material)",
+                ));
+            }
+        }
+
+        let k = &self.compaction;
+        positive("compaction.mean_speed_m_per_s", k.mean_speed_m_per_s)?;
+        positive("compaction.target_pressure_mpa", k.target_pressure_mpa)?;
+        non_negative("compaction.ejection_min_time_s", k.ejection_min_time_s)?;
+        if !(k.ejection_max_time_s.is_finite() && k.ejection_max_time_s >= k.ejection_min_time_s) {
+            return Err(Error::invalid(
+                "compaction.ejection_max_time_s",
+                k.ejection_max_time_s,
+                format!(
+                    "must be at least compaction.ejection_min_time_s = {}",
+                    k.ejection_min_time_s
+                ),
+            ));
+        }
+        positive("compaction.settled_speed_m_per_s", k.settled_speed_m_per_s)?;
+
+        let n = &self.numerics;
+        positive("numerics.dt_s", n.dt_s)?;
+        positive("numerics.mass_scaling", n.mass_scaling)?;
+        positive("numerics.time_scaling", n.time_scaling)?;
+        if !(n.output_interval_s.is_finite() && n.output_interval_s >= n.dt_s) {
+            return Err(Error::invalid(
+                "numerics.output_interval_s",
+                n.output_interval_s,
+                format!("must be at least numerics.dt_s = {}", n.dt_s),
+            ));
+        }
+        in_range_open("numerics.skin_over_dmin", n.skin_over_dmin, 0.0, 2.0)?;
+        positive("numerics.porosity_voxel_m", n.porosity_voxel_m)?;
+        let voxels_across = 2.0 * d.radius_m / n.porosity_voxel_m;
+        if voxels_across > MAX_POROSITY_VOXELS_PER_AXIS {
+            return Err(Error::invalid(
+                "numerics.porosity_voxel_m",
+                n.porosity_voxel_m,
+                format!(
+                    "gives {voxels_across:.3e} voxels across the die (die.radius_m = {}): at most \
+                     {MAX_POROSITY_VOXELS_PER_AXIS}, so use a voxel of at least {:e} m",
+                    d.radius_m,
+                    2.0 * d.radius_m / MAX_POROSITY_VOXELS_PER_AXIS
+                ),
+            ));
+        }
+        non_negative("numerics.gravity_m_per_s2", n.gravity_m_per_s2)?;
+        self.analysis.check()?;
+        if let Some(t) = self
+            .output
+            .vtu_times_s
+            .iter()
+            .find(|t| !(t.is_finite() && **t >= 0.0))
+        {
+            return Err(Error::invalid(
+                "output.vtu_times_s",
+                t,
+                "times must be finite and ≥ 0 s",
+            ));
+        }
+        non_negative(
+            "output.checkpoint_interval_s",
+            self.output.checkpoint_interval_s,
+        )?;
+        Ok(())
+    }
+}
+
+pub(super) fn positive(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            v,
+            "must be a finite number greater than 0",
+        ))
+    }
+}
+
+pub(super) fn non_negative(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "must be a finite number ≥ 0"))
+    }
+}
+
+pub(super) fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, format!("must be in [{lo}, {hi}]")))
+    }
+}
+
+pub(super) fn in_range_open(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if v.is_finite() && v > lo && v < hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, format!("must be in ({lo}, {hi})")))
+    }
+}
+
+pub(super) fn in_range_open_top(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if v.is_finite() && v >= lo && v < hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, format!("must be in [{lo}, {hi})")))
+    }
+}
+
+pub(super) fn friction_angle(field: &str, v: f64) -> Result<()> {
+    in_range_open_top(field, v, 0.0, std::f64::consts::FRAC_PI_2)
+}
