@@ -357,13 +357,13 @@ impl Config {
 
 /// The sphere count of a tablet of thickness H and η = H/H_s ([`TabletSpec`]) in a die of
 /// radius R, made of components with mass fractions w_i (density ρ_i, mean sphere volume
-/// E[V_i]):
+/// E\[V_i\]):
 ///
-/// N = (πR²·H/η) · Σ w_i/(ρ_i·E[V_i]) / Σ w_i/ρ_i,
+/// N = (πR²·H/η) · Σ w_i/(ρ_i·E\[V_i\]) / Σ w_i/ρ_i,
 ///
 /// the spheres' volume πR²·H_s over the blend's mean sphere volume (with
-/// N_i ∝ w_i/(ρ_i·E[V_i]), Σ N_i·E[V_i] is that volume). The fractions are checked by
-/// [`mass_fraction_counts`].
+/// N_i ∝ w_i/(ρ_i·E\[V_i\]), Σ N_i·E\[V_i\] is that volume). The fractions are checked by
+/// `mass_fraction_counts`.
 pub fn tablet_particles(
     tablet: TabletSpec,
     die_radius_m: f64,

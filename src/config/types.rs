@@ -126,7 +126,7 @@ pub struct FormulationSpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub total_particles: Option<u64>,
     /// Instead of `total_particles` (with mass fractions): the spheres that make a tablet of
-    /// this thickness in the die ([`tablet_particles`]).
+    /// this thickness in the die ([`tablet_particles`](super::tablet_particles)).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tablet: Option<TabletSpec>,
     pub components: Vec<ComponentSpec>,

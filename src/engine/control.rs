@@ -1,7 +1,7 @@
 //! The control stage's state and parameters, shared by both backends: the upper punch's
 //! force control of the compaction protocol (SPEC §7) runs inside the engine, once per
 //! step, so that the GPU never needs a per-step read-back. The CPU twin is
-//! [`crate::engine::cpu::control`]; the WGSL one is `shaders/control.wgsl`.
+//! [`crate::engine::cpu::control::control`]; the WGSL one is `shaders/control.wgsl`.
 
 use std::f64::consts::PI;
 

@@ -108,7 +108,7 @@ pub fn cpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> Memor
 /// Estimated bytes of GPU memory of the GPU engine (`GpuSimulation`) for `n_particles`.
 ///
 /// Per particle: double-single positions (hi, lo), velocity with mass, spin with inertia
-/// (4 × vec4<f32>), info (2 × u32), dry radius and wetted (2 × f32); reference positions
+/// (4 × `vec4<f32>`), info (2 × u32), dry radius and wetted (2 × f32); reference positions
 /// (2 × vec4), the current and the new offsets (2 × u32) and two entry buffers (current
 /// and new) of [`NEIGHBOURS_PER_PARTICLE`] × 1.25 `GpuEntry` each; three wall entries;
 /// force, torque and three wall forces (5 × vec4); the cell starts and cursor (2 × u32 on

@@ -2,7 +2,7 @@
 //! the tablet's mechanical response microseconds, so between two swelling updates the
 //! tablet is, physically, at rest. After each update the engine steps until the force
 //! balance says so: Σ|net force| / Σ|contact force| (the unbalanced-force ratio,
-//! [`ForceBalance::ratio`]) at or below the threshold, checked every `check_steps` steps,
+//! [`ForceBalance::ratio`](crate::engine::state::ForceBalance::ratio)) at or below the threshold, checked every `check_steps` steps,
 //! for at most `max_steps` steps (the cap is reported, never hidden).
 
 use serde::{Deserialize, Serialize};
