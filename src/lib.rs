@@ -5,9 +5,9 @@
 //! - [`config`]: TOML configuration, validation, material and formulation presets;
 //! - [`physics`]: pure laws (Luding normal law, tangential friction, contact geometry,
 //!   critical time step);
-//! - [`engine`]: the particle state, the contact list and the stage pipeline
-//!   (`bin → neighbours → forces → integrate → reduce`), with the CPU reference stages in
-//!   [`engine::cpu`];
+//! - [`engine`]: the particle state, the contact list and the stages of one step (listed
+//!   once, in order, in [`engine::stages`]), with the CPU reference stages in
+//!   [`engine::cpu`] and the GPU host in [`engine::gpu`];
 //! - [`protocol`]: what drives a run (size sampling, loose packing, die compaction, ejection);
 //! - [`analysis`]: diagnostics that only read the state (voxel porosity, tablet height);
 //! - [`io`]: CSV and JSON outputs, written atomically.

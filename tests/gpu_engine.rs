@@ -1,7 +1,8 @@
 //! The whole GPU engine against the CPU reference (SPEC §11): the bin and neighbours stages
 //! rebuild the same list with the same histories and grow it when full; a whole compaction
 //! on both backends gives the same curves; two GPU runs are bitwise identical; a list split
-//! into chunks (small bindings) gives the same run bit for bit.
+//! into chunks (small bindings) gives the same run bit for bit; a GPU step runs the stages
+//! of the one stage list in its order.
 
 mod common;
 
@@ -9,6 +10,7 @@ use std::collections::BTreeSet;
 
 use tabletdem::engine::control::ControlState;
 use tabletdem::engine::gpu::simulation::{round_to_gpu_state, GpuSimulation};
+use tabletdem::engine::stages::STEP;
 use tabletdem::engine::state::NeighbourList;
 use tabletdem::engine::{Device, Simulation};
 use tabletdem::protocol::compaction::{compact, CompactionOutcome};
@@ -53,6 +55,10 @@ fn gpu_rebuild_gives_the_cpu_list_with_histories_and_grows_when_full() {
     );
     // From the CPU's list: the GPU rebuild carries its histories over.
     let mut g = GpuSimulation::upload(&gpu, &before, None, &ControlState::default()).unwrap();
+    // Both engines follow the one stage list: a GPU step dispatches STEP's stages in order.
+    let mut order = g.step_stages();
+    order.dedup();
+    assert_eq!(order, STEP.map(|s| s.name()).to_vec());
     g.rebuild(&gpu).unwrap();
     let list = g.read_list(&gpu).unwrap();
     assert_eq!(

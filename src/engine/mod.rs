@@ -1,8 +1,8 @@
 //! The simulation engine: particle state, contact list and the stage pipeline of SPEC §11.
 //!
-//! [`pipeline::Simulation::step`] runs the stages in order; each stage is a function of the
-//! same name in [`cpu`] (`bin`, `neighbours`, `forces`, `integrate`, `reduce`), the CPU
-//! reference that the WGSL kernels mirror.
+//! The stages and their one order are [`stages::STAGES`] and [`stages::STEP`]: both engines
+//! follow that list ([`pipeline::Simulation::step`] with the CPU twins in [`cpu`], the GPU
+//! host in [`gpu`] with the WGSL kernels of `shaders/`).
 
 pub mod backend;
 pub mod control;
@@ -11,6 +11,7 @@ pub mod gpu;
 pub mod memory;
 pub mod pipeline;
 pub mod sizing;
+pub mod stages;
 pub mod state;
 
 pub use backend::{Backend, Device, Engine};

@@ -1,6 +1,7 @@
 //! The stage order of SPEC §11 in one place: `Simulation::step` reads like the algorithm.
 
 use crate::engine::cpu::{self, CellGrid, Diagnostics};
+use crate::engine::stages::{StageId, STEP};
 use crate::engine::state::{
     ForceBalance, NeighbourList, Particles, SimParams, StepForces, WallTotals, Walls, NUM_WALLS,
 };
@@ -150,7 +151,17 @@ impl Simulation {
 
     /// Stages 1–2: bin and rebuild the neighbour list, carrying histories over.
     pub fn rebuild(&mut self) {
+        self.bin_stage();
+        self.neighbours_stage();
+    }
+
+    /// The bin stage: the cell grid of the current positions.
+    fn bin_stage(&mut self) {
         self.grid = cpu::bin(&self.particles.pos, self.interaction_range_m());
+    }
+
+    /// The neighbours stage: the list from the grid, the history carried over.
+    fn neighbours_stage(&mut self) {
         self.neighbours = cpu::neighbours(
             &self.particles,
             &self.grid,
@@ -164,27 +175,36 @@ impl Simulation {
         cpu::max_displacement(&self.particles, &self.neighbours) > 0.5 * self.params.skin_m
     }
 
-    /// One time step: rebuild if needed, forces (walls included), reduce, integrate.
+    /// One time step: the stages of [`STEP`] in its order — bin and neighbours when a
+    /// rebuild is needed, forces (walls included), integrate, reduce. The control stage,
+    /// last in the list, runs right after this in [`crate::engine::Engine::advance`], which
+    /// holds the punch's control state.
     pub fn step(&mut self) {
-        if self.needs_rebuild() {
-            self.rebuild();
+        let rebuild = self.needs_rebuild();
+        for stage in STEP {
+            match stage {
+                StageId::Bin if rebuild => self.bin_stage(),
+                StageId::Neighbours if rebuild => self.neighbours_stage(),
+                StageId::Bin | StageId::Neighbours => {}
+                StageId::Forces => cpu::forces(
+                    &self.particles,
+                    &mut self.neighbours,
+                    &mut self.wall_history,
+                    &self.walls,
+                    &self.pairs,
+                    &self.params,
+                    &mut self.forces,
+                ),
+                StageId::Integrate => cpu::integrate(
+                    &mut self.particles,
+                    &self.forces,
+                    &mut self.walls,
+                    &self.params,
+                ),
+                StageId::Reduce => self.wall_totals = cpu::reduce(&self.forces),
+                StageId::Control | StageId::Swell => {}
+            }
         }
-        cpu::forces(
-            &self.particles,
-            &mut self.neighbours,
-            &mut self.wall_history,
-            &self.walls,
-            &self.pairs,
-            &self.params,
-            &mut self.forces,
-        );
-        self.wall_totals = cpu::reduce(&self.forces);
-        cpu::integrate(
-            &mut self.particles,
-            &self.forces,
-            &mut self.walls,
-            &self.params,
-        );
         self.time_s += self.params.dt_s;
         self.steps += 1;
     }

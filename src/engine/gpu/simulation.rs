@@ -25,6 +25,7 @@ use crate::engine::sizing::{
     grid_shape, GPU_CELLS_PER_PARTICLE, GPU_LIST_GROWTH, GPU_MIN_ENTRIES_PER_PARTICLE,
     GPU_WORKGROUP,
 };
+use crate::engine::stages::{Runs, StageId, STEP};
 use crate::engine::state::WallTotals;
 use crate::engine::state::{ForceBalance, NeighbourEntry, NeighbourList, NUM_WALLS};
 use crate::engine::Simulation;
@@ -778,81 +779,75 @@ impl GpuSimulation {
     fn step_dispatches(&self, rebuild_only: bool) -> Vec<Dispatch<'_>> {
         let k = &self.kernels;
         let bd = &self.binds;
-        let d = |stage, kernel, bind, slot| Dispatch {
-            stage,
-            kernel,
-            bind,
-            slot,
-        };
-        let mut list = vec![
-            d("bin", &k.bin_clear, &bd.bin_clear, Some(arg::CELLS)),
-            d("bin", &k.bin_count, &bd.bin_count, Some(arg::REBUILD_N)),
-            d(
-                "bin",
-                &k.scan_blocks,
-                &bd.scan_cells[0],
-                Some(arg::SCAN_CELLS),
-            ),
-            d("bin", &k.scan_sums, &bd.scan_cells[1], Some(arg::SCAN_ONE)),
-            d("bin", &k.scan_add, &bd.scan_cells[2], Some(arg::SCAN_CELLS)),
-            d("bin", &k.bin_scatter, &bd.bin_scatter, Some(arg::REBUILD_N)),
-        ];
-        // The neighbours stage chunk by chunk: count, scan each chunk's lengths, check them
-        // all, then fill and commit.
-        for bind in &bd.neighbours_count {
-            list.push(d(
-                "neighbours",
-                &k.neighbours_count,
-                bind,
-                Some(arg::REBUILD_CHUNK),
-            ));
-        }
-        for scan in &bd.scan_n {
-            list.extend([
-                d("neighbours", &k.scan_blocks, &scan[0], Some(arg::SCAN_N)),
-                d("neighbours", &k.scan_sums, &scan[1], Some(arg::SCAN_ONE)),
-                d("neighbours", &k.scan_add, &scan[2], Some(arg::SCAN_N)),
-            ]);
-        }
-        list.push(d(
-            "neighbours",
-            &k.neighbours_check,
-            &bd.neighbours_check,
-            None,
-        ));
-        for bind in &bd.neighbours_fill {
-            list.push(d(
-                "neighbours",
-                &k.neighbours_fill,
-                bind,
-                Some(arg::REBUILD_CHUNK),
-            ));
-        }
-        for bind in &bd.neighbours_commit {
-            list.push(d(
-                "neighbours",
-                &k.neighbours_commit,
-                bind,
-                Some(arg::COMMIT),
-            ));
-        }
-        if !rebuild_only {
-            for bind in &bd.forces {
-                list.push(d("forces", &k.forces, bind, Some(arg::CHUNK)));
+        let mut list = Vec::new();
+        for stage in STEP {
+            let runs = stage.stage().runs;
+            if rebuild_only && runs != Runs::AtRebuild {
+                continue;
             }
-            list.extend([
-                d("integrate", &k.integrate, &bd.integrate, Some(arg::STEP)),
-                d(
-                    "reduce",
-                    &k.reduce_partials,
-                    &bd.reduce_partials,
-                    Some(arg::STEP),
-                ),
-                d("reduce", &k.reduce_final, &bd.reduce_final, Some(arg::ONE)),
-                d("control", &k.control, &bd.control, None),
-            ]);
+            let d = |kernel, bind, slot| Dispatch {
+                stage: stage.name(),
+                kernel,
+                bind,
+                slot,
+            };
+            match stage {
+                StageId::Bin => list.extend([
+                    d(&k.bin_clear, &bd.bin_clear, Some(arg::CELLS)),
+                    d(&k.bin_count, &bd.bin_count, Some(arg::REBUILD_N)),
+                    d(&k.scan_blocks, &bd.scan_cells[0], Some(arg::SCAN_CELLS)),
+                    d(&k.scan_sums, &bd.scan_cells[1], Some(arg::SCAN_ONE)),
+                    d(&k.scan_add, &bd.scan_cells[2], Some(arg::SCAN_CELLS)),
+                    d(&k.bin_scatter, &bd.bin_scatter, Some(arg::REBUILD_N)),
+                ]),
+                // Chunk by chunk: count, scan each chunk's lengths, check them all, then
+                // fill and commit.
+                StageId::Neighbours => {
+                    for bind in &bd.neighbours_count {
+                        list.push(d(&k.neighbours_count, bind, Some(arg::REBUILD_CHUNK)));
+                    }
+                    for scan in &bd.scan_n {
+                        list.extend([
+                            d(&k.scan_blocks, &scan[0], Some(arg::SCAN_N)),
+                            d(&k.scan_sums, &scan[1], Some(arg::SCAN_ONE)),
+                            d(&k.scan_add, &scan[2], Some(arg::SCAN_N)),
+                        ]);
+                    }
+                    list.push(d(&k.neighbours_check, &bd.neighbours_check, None));
+                    for bind in &bd.neighbours_fill {
+                        list.push(d(&k.neighbours_fill, bind, Some(arg::REBUILD_CHUNK)));
+                    }
+                    for bind in &bd.neighbours_commit {
+                        list.push(d(&k.neighbours_commit, bind, Some(arg::COMMIT)));
+                    }
+                }
+                StageId::Forces => {
+                    for bind in &bd.forces {
+                        list.push(d(&k.forces, bind, Some(arg::CHUNK)));
+                    }
+                }
+                StageId::Integrate => {
+                    list.push(d(&k.integrate, &bd.integrate, Some(arg::STEP)));
+                }
+                StageId::Reduce => list.extend([
+                    d(&k.reduce_partials, &bd.reduce_partials, Some(arg::STEP)),
+                    d(&k.reduce_final, &bd.reduce_final, Some(arg::ONE)),
+                ]),
+                StageId::Control => list.push(d(&k.control, &bd.control, None)),
+                // Not a step's stage: `swell` dispatches it once per update.
+                StageId::Swell => {}
+            }
         }
         list
+    }
+
+    /// The stage of each dispatch of a step (with the rebuild passes), in order: what the
+    /// tests compare with [`STEP`].
+    pub fn step_stages(&self) -> Vec<&'static str> {
+        self.step_dispatches(false)
+            .iter()
+            .map(|d| d.stage)
+            .collect()
     }
 
     /// Records dispatches into one pass (wgpu orders the dispatches of a pass with
