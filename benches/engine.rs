@@ -13,9 +13,9 @@ use std::path::PathBuf;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::{DVec2, DVec3};
 use tabletdem::analysis::maps::porosity_maps;
+use tabletdem::analysis::maps_gpu::porosity_maps_gpu;
 use tabletdem::analysis::porosity::{voxel_porosity, Region};
 use tabletdem::config::{Config, Setup};
-use tabletdem::engine::gpu::maps::porosity_maps_gpu;
 use tabletdem::engine::gpu::{Gpu, GpuSimulation};
 use tabletdem::engine::state::{
     die_walls, NeighbourEntry, NeighbourList, Particles, SimParams, DIE_WALL, UPPER_PUNCH,

@@ -16,7 +16,7 @@ use proptest::prelude::*;
 use tabletdem::config::Config;
 use tabletdem::engine::Device;
 use tabletdem::io::checkpoint::{decode, encode, fnv1a64, HEADER_BYTES};
-use tabletdem::protocol::checkpoint::{RunCheckpoint, Stage};
+use tabletdem::protocol::resume::{RunCheckpoint, Stage};
 
 const BIN: &str = env!("CARGO_BIN_EXE_tabletdem");
 

@@ -9,7 +9,7 @@ use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tabletdem::analysis::maps::{isqrt_below, porosity_maps, quantise, solid_counts};
-use tabletdem::engine::gpu::maps::{porosity_maps_gpu, run_isqrt_check, solid_counts_gpu};
+use tabletdem::analysis::maps_gpu::{porosity_maps_gpu, run_isqrt_check, solid_counts_gpu};
 
 #[test]
 fn random_packing_maps_match_the_cpu_exactly() {

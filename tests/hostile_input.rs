@@ -6,10 +6,10 @@
 
 use proptest::prelude::*;
 use proptest::sample::Index;
+use tabletdem::config::sizes::SizeDistributionKind;
 use tabletdem::config::{Config, Setup, MAX_PARTICLES};
 use tabletdem::io::packing::{parse_packing, read_packing, to_csv, PackedSphere};
 use tabletdem::protocol::packing::{from_packed, Placement};
-use tabletdem::protocol::sizes::SizeDistributionKind;
 
 /// The quick-start configuration (2,000 PH101 spheres, die radius 0.585 mm).
 const QUICKSTART: &str = include_str!("../configs/quickstart.toml");

@@ -6,7 +6,7 @@
 //! # Integer voxelisation
 //!
 //! The image is built twice over, on the CPU here and on the GPU (`shaders/maps.wgsl`,
-//! driver [`crate::engine::gpu::maps`]), and the two must agree voxel for voxel. f32 on the
+//! driver [`crate::analysis::maps_gpu`]), and the two must agree voxel for voxel. f32 on the
 //! GPU cannot reproduce f64, so neither side tests spheres in floating point: [`quantise`]
 //! turns every sphere that crosses the cuboid into integers once, on the host, in units of
 //! h/Q (h the voxel edge, Q = [`QUANTA_PER_VOXEL`] = 4096) from the cuboid's `min` corner:

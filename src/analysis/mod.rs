@@ -4,6 +4,7 @@ pub mod clusters;
 pub mod envelope;
 pub mod height;
 pub mod maps;
+pub mod maps_gpu;
 pub mod pores;
 pub mod porosity;
 pub mod predicates;

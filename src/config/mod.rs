@@ -8,6 +8,7 @@
 mod checks;
 pub mod presets;
 mod resolve;
+pub mod sizes;
 mod swelling;
 pub mod types;
 

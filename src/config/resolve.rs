@@ -3,13 +3,13 @@
 //! [`MaterialContact::derive`]), sphere counts, the pair table and the critical time step.
 
 use super::checks::*;
+use super::sizes::SizeModel;
 use super::*;
 use crate::physics::params::{ContactRatios, MaterialContact, PairTable};
 use crate::physics::timestep::{
     check_time_step, critical_time_step, mass_scaling_for, StepCheck, DT_REFUSE_FRACTION,
     DT_WARN_FRACTION,
 };
-use crate::protocol::sizes::SizeModel;
 
 impl Config {
     /// Resolves a config whose fields [`Config::check_fields`] accepted.

@@ -5,12 +5,12 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use super::sizes::{SizeDistributionKind, SizeModel};
 use crate::error::{Error, Result};
 use crate::physics::contact::WallLaw;
 use crate::physics::geometry::ContactPoint;
 use crate::physics::params::{MaterialContact, PairTable};
 use crate::physics::timestep::StepCheck;
-use crate::protocol::sizes::{SizeDistributionKind, SizeModel};
 
 /// A whole run description, as read from TOML.
 #[derive(Debug, Clone, Deserialize, Serialize)]

@@ -6,12 +6,43 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use glam::DVec2;
+use glam::{DVec2, DVec3};
+use serde::{Deserialize, Serialize};
 
 use crate::analysis::height::{radial_extent_quantile, top_surface_height};
+use crate::analysis::study::TabletState;
 use crate::error::{Error, Result};
 use crate::io::packing::{parse_packing, to_csv, PackedSphere};
-use crate::protocol::disintegration::Snapshot;
+
+/// A tablet state kept for `tabletdem analyze` (written under `snapshots/`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Snapshot {
+    pub time_s: f64,
+    pub pos: Vec<DVec3>,
+    pub radius: Vec<f64>,
+    pub material: Vec<u32>,
+    pub base_z_m: f64,
+    pub top_z_m: f64,
+    pub radius_m: f64,
+    pub front_z_m: Option<f64>,
+    pub front_depth_m: f64,
+}
+
+impl Snapshot {
+    /// The state as the pore study sees it.
+    pub fn state(&self) -> TabletState<'_> {
+        TabletState {
+            time_s: self.time_s,
+            centres: &self.pos,
+            radii: &self.radius,
+            base_z_m: self.base_z_m,
+            top_z_m: self.top_z_m,
+            radius_m: self.radius_m,
+            front_z_m: self.front_z_m,
+            front_depth_m: self.front_depth_m,
+        }
+    }
+}
 
 /// First line of a snapshot file.
 pub const MAGIC: &str = "# tabletdem snapshot 1";

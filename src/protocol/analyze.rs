@@ -11,9 +11,10 @@ use crate::config::Config;
 use crate::engine::{Backend, Device};
 use crate::error::{Error, Result};
 use crate::io::pores::{write_pore_study, PsdTime};
+use crate::io::snapshot::Snapshot;
 use crate::io::snapshot::{read_snapshot, write_snapshot};
 use crate::io::{check_output_dir, prepare_output_dir, write_json};
-use crate::protocol::disintegration::{maps_on, Snapshot, SwellOutcome};
+use crate::protocol::disintegration::{maps_on, SwellOutcome};
 
 /// Directory of the snapshots in a run directory.
 pub const SNAPSHOT_DIR: &str = "snapshots";

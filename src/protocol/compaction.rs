@@ -20,8 +20,8 @@ use crate::engine::{Device, Engine, SimState, Simulation};
 use crate::error::{Error, Result};
 use crate::io::series::Series;
 use crate::io::vtu::ParticleFrame;
-use crate::protocol::checkpoint::{Checkpoints, NoCheckpoints, Stage};
-use crate::protocol::disintegration::particle_frame;
+use crate::protocol::checkpoint::{Checkpoints, NoCheckpoints};
+use crate::protocol::frames::particle_frame;
 use crate::protocol::progress::Progress;
 
 /// Quantile of ρ + r used as the tablet radius out of the die (SPEC §13).
@@ -274,7 +274,7 @@ pub fn compact_resumable(
     start: CompactionStart,
     device: &Device,
     show_progress: bool,
-    checkpoints: &mut dyn Checkpoints,
+    checkpoints: &mut dyn Checkpoints<CompactionState>,
 ) -> Result<CompactionOutcome> {
     match run_protocol(setup, start, device, show_progress, false, checkpoints)? {
         Ended::Ejected(o) => Ok(*o),
@@ -651,7 +651,7 @@ fn run_protocol(
     device: &Device,
     show_progress: bool,
     stop_at_peak: bool,
-    checkpoints: &mut dyn Checkpoints,
+    checkpoints: &mut dyn Checkpoints<CompactionState>,
 ) -> Result<Ended> {
     let (mut protocol, sim, control) = match start {
         CompactionStart::Packing(packing) => {
@@ -686,7 +686,7 @@ fn run_protocol(
         if record && checkpoints.due() {
             let control = *engine.control();
             let state = protocol.state(engine.sync()?, &control);
-            checkpoints.save(Stage::Compaction(Box::new(state)))?;
+            checkpoints.save(state)?;
         }
     }
     let peak_pressure_pa = engine.control().peak_pressure_pa;

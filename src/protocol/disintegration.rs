@@ -11,23 +11,23 @@ use crate::analysis::clusters::contact_clusters;
 use crate::analysis::envelope::{half_density_envelope, Envelope};
 use crate::analysis::height::radial_extent_quantile;
 use crate::analysis::maps::{try_porosity_maps, PorosityMaps};
+use crate::analysis::maps_gpu::porosity_maps_gpu;
 use crate::analysis::porosity::{voxel_porosity, Region};
 use crate::analysis::study::{PoreStudy, TabletState};
 use crate::config::{Coupling, Setup, SwellingSetup};
 use crate::engine::control::ControlState;
-use crate::engine::gpu::maps::porosity_maps_gpu;
 use crate::engine::state::{SwellStep, DIE_WALL, LOWER_PUNCH, UPPER_PUNCH};
 use crate::engine::{Device, Engine, SimState, Simulation};
 use crate::error::{Error, Result};
 use crate::io::series::Series;
+use crate::io::snapshot::Snapshot;
 use crate::io::vtu::ParticleFrame;
 use crate::physics::front::FrontModel;
-use crate::physics::geometry::equivalent_radius;
-use crate::physics::luding::luding_normal_force;
 use crate::physics::swelling::{max_radius, uptake, SwellingMaterial};
-use crate::protocol::checkpoint::{Checkpoints, NoCheckpoints, Stage};
+use crate::protocol::checkpoint::{Checkpoints, NoCheckpoints};
 use crate::protocol::compaction::{measured_top_height, RADIUS_QUANTILE};
 use crate::protocol::equilibrium::{advance_exactly, relax, Relaxed};
+use crate::protocol::frames::{normal_force_stats, particle_frame};
 use crate::protocol::progress::Progress;
 
 /// Columns of the swelling time series.
@@ -143,36 +143,6 @@ pub struct SwellOutcome {
     pub frames: Vec<ParticleFrame>,
 }
 
-/// A tablet state kept for `tabletdem analyze` (written under `snapshots/`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Snapshot {
-    pub time_s: f64,
-    pub pos: Vec<DVec3>,
-    pub radius: Vec<f64>,
-    pub material: Vec<u32>,
-    pub base_z_m: f64,
-    pub top_z_m: f64,
-    pub radius_m: f64,
-    pub front_z_m: Option<f64>,
-    pub front_depth_m: f64,
-}
-
-impl Snapshot {
-    /// The state as the pore study sees it.
-    pub fn state(&self) -> TabletState<'_> {
-        TabletState {
-            time_s: self.time_s,
-            centres: &self.pos,
-            radii: &self.radius,
-            base_z_m: self.base_z_m,
-            top_z_m: self.top_z_m,
-            radius_m: self.radius_m,
-            front_z_m: self.front_z_m,
-            front_depth_m: self.front_depth_m,
-        }
-    }
-}
-
 /// The cumulative porosity maps on `device`: the GPU kernel when it is a GPU, else the CPU
 /// reference (both give the same maps, bit for bit).
 pub fn maps_on(
@@ -181,91 +151,6 @@ pub fn maps_on(
     move |pos, radius, lo, hi, voxel_m| match device {
         Device::Gpu(gpu) => porosity_maps_gpu(gpu, pos, radius, lo, hi, voxel_m),
         Device::Cpu => try_porosity_maps(pos, radius, lo, hi, voxel_m),
-    }
-}
-
-/// Calls `visit(i, j, |Fn|)` for every touching pair i < j of a state, with the normal
-/// force from the contact's history (the law evaluated without advancing it).
-fn touching_pairs(sim: &Simulation, mut visit: impl FnMut(usize, usize, f64)) {
-    let p = &sim.particles;
-    let nl = &sim.neighbours;
-    if nl.offsets.len() != p.len() + 1 {
-        return;
-    }
-    for i in 0..p.len() {
-        for e in nl.of(i) {
-            let j = e.partner as usize;
-            if j <= i {
-                continue;
-            }
-            let d = (p.pos[j] - p.pos[i]).length();
-            let overlap = p.radius[i] + p.radius[j] - d;
-            if overlap < 0.0 {
-                continue;
-            }
-            let law = &sim.pairs.pair(p.material[i], p.material[j]).luding;
-            let r_star = equivalent_radius(p.radius[i], p.radius[j]);
-            let mut h = e.history.normal;
-            visit(
-                i,
-                j,
-                luding_normal_force(overlap, r_star, law, &mut h).abs(),
-            );
-        }
-    }
-}
-
-/// Contact statistics of a state: mean and largest interparticle normal force (N) over the
-/// touching pairs, from each contact's history (the law evaluated without advancing it).
-pub fn normal_force_stats(sim: &Simulation) -> (f64, f64) {
-    let (mut sum, mut max, mut count) = (0.0, 0.0f64, 0usize);
-    touching_pairs(sim, |_, _, f| {
-        sum += f;
-        max = max.max(f);
-        count += 1;
-    });
-    (if count > 0 { sum / count as f64 } else { 0.0 }, max)
-}
-
-/// A ParaView frame of a state at `time_s`; `swelling` (the materials' swelling properties
-/// and the water density) gives each particle's uptake Q, which is 1 without it (dry).
-pub fn particle_frame(
-    sim: &Simulation,
-    time_s: f64,
-    swelling: Option<(&[SwellingMaterial], f64)>,
-) -> ParticleFrame {
-    let p = &sim.particles;
-    let n = p.len();
-    let mut contacts = vec![0u32; n];
-    let mut normal_force_n = vec![0.0; n];
-    touching_pairs(sim, |i, j, f| {
-        contacts[i] += 1;
-        contacts[j] += 1;
-        normal_force_n[i] += f;
-        normal_force_n[j] += f;
-    });
-    let uptake_q = (0..n)
-        .map(|i| {
-            swelling.map_or(1.0, |(m, water)| {
-                uptake(
-                    p.radius[i],
-                    p.radius_dry[i],
-                    &m[p.material[i] as usize],
-                    water,
-                )
-            })
-        })
-        .collect();
-    ParticleFrame {
-        time_s,
-        pos: p.pos.clone(),
-        radius_m: p.radius.clone(),
-        radius_dry_m: p.radius_dry.clone(),
-        material: p.material.clone(),
-        wetted: p.wetted.clone(),
-        uptake_q,
-        contacts,
-        normal_force_n,
     }
 }
 
@@ -625,7 +510,7 @@ pub fn disintegrate_resumable(
     start: DisintegrationStart,
     device: &Device,
     show_progress: bool,
-    checkpoints: &mut dyn Checkpoints,
+    checkpoints: &mut dyn Checkpoints<DisintegrationState>,
 ) -> Result<SwellOutcome> {
     let sw: SwellingSetup = *setup.swelling()?;
     let cfg = &setup.config;
@@ -903,7 +788,7 @@ pub fn disintegrate_resumable(
                 last_output_t,
                 rows: series.rows.clone(),
             };
-            checkpoints.save(Stage::Disintegration(Box::new(state)))?;
+            checkpoints.save(state)?;
         }
     }
     progress.finish();

@@ -1,4 +1,4 @@
-//! What drives a run: particle sizes, loose packing, die compaction with unloading and
+//! What drives a run: loose packing, die compaction with unloading and
 //! ejection, and the whole-run driver that writes the outputs.
 
 pub mod analyze;
@@ -8,13 +8,16 @@ pub mod checkpoint;
 pub mod compaction;
 pub mod disintegration;
 pub mod equilibrium;
+pub mod frames;
 pub mod packing;
 pub mod progress;
 pub mod report;
 pub mod reproduce;
+pub mod resume;
 pub mod run;
-pub mod sizes;
+pub mod summary;
 pub mod sweep;
+pub mod writers;
 
 use crate::config::Setup;
 use crate::engine::state::SimParams;

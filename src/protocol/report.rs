@@ -16,7 +16,7 @@ use crate::error::{Error, Result};
 use crate::io::series::Series;
 use crate::io::svg::{escape, Corner, Plot};
 use crate::io::write_atomic;
-use crate::protocol::run::RunSummary;
+use crate::protocol::summary::RunSummary;
 
 /// A figure of the report: a file of the run directory, its title and caption.
 struct Figure {

@@ -6,33 +6,28 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
-
-use crate::analysis::study::PoreStudy;
-use crate::config::{Config, Material, Setup};
+use crate::config::{Config, Setup};
 use crate::engine::state::Particles;
 use crate::engine::state::{die_walls, DIE_WALL};
 use crate::engine::Simulation;
 use crate::engine::{Backend, Device};
 use crate::error::{Error, Result};
 use crate::io::packing::{read_packing, write_packing};
-use crate::io::series::Series;
 use crate::io::vtu::write_frames;
 use crate::io::{check_output_dir, prepare_output_dir, write_atomic, write_json};
 use crate::physics::geometry::equivalent_radius;
 use crate::physics::timestep::StepCheck;
 use crate::protocol::analyze::write_run_analysis;
-use crate::protocol::checkpoint::{
-    find as find_checkpoint, Checkpointer, CheckpointingGuard, RunBase, Stage,
-};
-use crate::protocol::compaction::{
-    compact_resumable, CompactionStart, CompactionSummary, VOLUME_DEFINITIONS,
-};
-use crate::protocol::disintegration::{disintegrate_resumable, DisintegrationStart, SwellSummary};
+use crate::protocol::checkpoint::CheckpointingGuard;
+use crate::protocol::compaction::{compact_resumable, CompactionStart};
+use crate::protocol::disintegration::{disintegrate_resumable, DisintegrationStart};
 use crate::protocol::packing::{
     from_packed, generate_packing, measure_packing, to_packed, PackingReport, Placement,
 };
 use crate::protocol::report::{write_compaction_plots, write_report, write_swelling_plots};
+use crate::protocol::resume::{find as find_checkpoint, Checkpointer, RunBase, Stage};
+pub use crate::protocol::summary::{PoreSummary, RunSummary, Stages};
+use crate::protocol::writers::{write_compaction_csv, write_swelling_csv};
 
 /// Options of a run.
 #[derive(Debug, Clone)]
@@ -46,86 +41,6 @@ pub struct RunOptions {
     pub backend: Backend,
     /// What to run.
     pub stages: Stages,
-}
-
-/// The stages a command runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
-pub enum Stages {
-    /// Packing, compaction, ejection (`tabletdem compact`).
-    Compaction,
-    /// Then disintegration, unless `swelling.enabled = false` (`tabletdem run`).
-    Whole,
-    /// Disintegration of the packing named by `--packing`/`--from` as an ejected tablet
-    /// (`tabletdem swell --from`).
-    SwellOnly,
-}
-
-/// `summary.json` of a run.
-#[derive(Debug, Clone, Serialize)]
-pub struct RunSummary {
-    pub name: String,
-    pub tabletdem_version: &'static str,
-    pub backend: &'static str,
-    pub materials: Vec<Material>,
-    pub counts: Vec<u64>,
-    pub critical_time_step_s: f64,
-    pub dt_over_tc: f64,
-    pub packing: PackingReport,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub compaction: Option<CompactionSummary>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub swelling: Option<SwellSummary>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub pores: Option<PoreSummary>,
-}
-
-/// The pore study in `summary.json`: pore-unit counts and mean pore diameters (µm) at t = 0
-/// and at the last analysed output.
-#[derive(Debug, Clone, Serialize)]
-pub struct PoreSummary {
-    pub analysed_outputs: usize,
-    pub units_t0: usize,
-    pub open_units_t0: usize,
-    pub mean_diameter_um_t0: f64,
-    pub final_time_s: f64,
-    pub mean_diameter_um_final: f64,
-    pub mean_diameter_wetted_um_final: f64,
-    pub mean_diameter_dry_um_final: f64,
-    pub profiles: usize,
-    pub map_times_s: Vec<f64>,
-    /// PS/PS0 behind the front at the last analysed output with pores there, and its
-    /// smallest value over the run (1 − it is the largest closure; SPEC §13).
-    pub ps_ratio_behind_front_final: f64,
-    pub ps_ratio_behind_front_min: f64,
-}
-
-impl PoreSummary {
-    fn of(study: &PoreStudy) -> PoreSummary {
-        let first = study.records.first();
-        let last = study.records.last();
-        let behind = study
-            .records
-            .iter()
-            .map(|r| r.ps_ratio_behind_front)
-            .filter(|v| v.is_finite());
-        let f =
-            |r: Option<&crate::analysis::study::PoreRecord>,
-             g: fn(&crate::analysis::study::PoreRecord) -> f64| r.map_or(f64::NAN, g);
-        PoreSummary {
-            analysed_outputs: study.records.len(),
-            units_t0: first.map_or(0, |r| r.units),
-            open_units_t0: first.map_or(0, |r| r.open),
-            mean_diameter_um_t0: f(first, |r| r.mean_diameter_um),
-            final_time_s: f(last, |r| r.time_s),
-            mean_diameter_um_final: f(last, |r| r.mean_diameter_um),
-            mean_diameter_wetted_um_final: f(last, |r| r.mean_diameter_wetted_um),
-            mean_diameter_dry_um_final: f(last, |r| r.mean_diameter_dry_um),
-            profiles: study.profiles.len(),
-            map_times_s: study.maps.iter().map(|m| m.1).collect(),
-            ps_ratio_behind_front_final: behind.clone().next_back().unwrap_or(f64::NAN),
-            ps_ratio_behind_front_min: behind.fold(f64::NAN, f64::min),
-        }
-    }
 }
 
 /// The packing named by `file` or the config's `packing.file`, read and checked; `None`
@@ -407,7 +322,7 @@ fn continue_run(
     write_json(&dir.join("summary.json"), &summary)?;
     write_report(dir, &summary, toml)?;
     // The run is complete: its checkpoints have nothing left to resume.
-    let ck_dir = dir.join(crate::protocol::checkpoint::DIR);
+    let ck_dir = dir.join(crate::protocol::resume::DIR);
     if ck_dir.exists() {
         std::fs::remove_dir_all(&ck_dir).map_err(|e| Error::io("remove", &ck_dir, e))?;
     }
@@ -444,78 +359,4 @@ fn ejected_from_packing(setup: &Setup, particles: Particles) -> Simulation {
         }
     }
     sim
-}
-
-/// Writes `compaction.csv` of `series` into `dir`.
-pub(crate) fn write_compaction_csv(setup: &Setup, series: &Series, dir: &Path) -> Result<()> {
-    let cfg = &setup.config;
-    let mut header = vec![
-        format!(
-            "tabletdem {} compaction of {:?}",
-            env!("CARGO_PKG_VERSION"),
-            cfg.name
-        ),
-        format!(
-            "dt_s = {:e}, mass_scaling = {}, time_scaling = {}, punch {:?} at mean {} m/s",
-            cfg.numerics.dt_s,
-            cfg.numerics.mass_scaling,
-            cfg.numerics.time_scaling,
-            cfg.compaction.profile,
-            cfg.compaction.mean_speed_m_per_s
-        ),
-        "phase: 0 = loading, 1 = unloading, 2 = ejection (die removed)".to_string(),
-    ];
-    header.extend(
-        VOLUME_DEFINITIONS
-            .iter()
-            .map(|d| format!("volume_definition {d}")),
-    );
-    series.write(&dir.join("compaction.csv"), &header)
-}
-
-/// Writes `swelling.csv` of `series` into `dir`; `h0` and `d_main` define T*.
-pub(crate) fn write_swelling_csv(
-    setup: &Setup,
-    series: &Series,
-    h0: f64,
-    d_main: f64,
-    dir: &Path,
-) -> Result<()> {
-    let s = setup.swelling()?;
-    let header = vec![
-        format!(
-            "tabletdem {} disintegration of {:?}",
-            env!("CARGO_PKG_VERSION"),
-            setup.config.name
-        ),
-        format!(
-            "dt_s = {:e}, mass_scaling = {}, {}, update interval {} s, front y = {}·t^{} mm",
-            s.dt_s,
-            s.mass_scaling,
-            match s.coupling {
-                crate::config::Coupling::Equilibrium(r) => format!(
-                    "equilibrium coupling: relaxed after every update to \
-                     sum|F_net|/sum|F_contact| <= {:e} (drag {} 1/s, checked every {} steps, \
-                     at most {} steps; t_sim_s is steps x dt)",
-                    r.unbalanced_force, r.drag_rate_per_s, r.check_steps, r.max_steps
-                ),
-                crate::config::Coupling::TimeScaled { .. } => format!(
-                    "time_scaling = {} (t_s is process time = time_scaling × t_sim_s)",
-                    s.time_scaling
-                ),
-            },
-            s.update_interval_s,
-            s.front.a_mm,
-            s.front.b
-        ),
-        "the tablet is its largest contact cluster and the rattlers in its cylinder; \
-         eroded = every other sphere; _hd columns: its half-density envelope \
-         (docs/disintegration.md)"
-            .to_string(),
-        format!(
-            "H0 = {h0:e} m, T* = t·D/H0² with D = {d_main:e} m²/s; wetted_porosity is NaN while \
-             the wetted slab is thinner than one voxel"
-        ),
-    ];
-    series.write(&dir.join("swelling.csv"), &header)
 }

@@ -3,7 +3,6 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::analysis::maps::VoxelSphere;
 use crate::engine::state::{NeighbourEntry, SimParams, Wall, WallShape};
 use crate::physics::contact::{ContactHistory, WallLaw};
 use crate::physics::geometry::ContactPoint;
@@ -390,17 +389,6 @@ pub struct GpuVoxelSphere {
     pub y: i32,
     pub z: i32,
     pub r: i32,
-}
-
-impl From<&VoxelSphere> for GpuVoxelSphere {
-    fn from(s: &VoxelSphere) -> Self {
-        GpuVoxelSphere {
-            x: s.x,
-            y: s.y,
-            z: s.z,
-            r: s.r,
-        }
-    }
 }
 
 /// Mirrors `FillItem` in maps.wgsl: one `voxel_fill` invocation's sphere, layer and first

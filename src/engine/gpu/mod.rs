@@ -11,7 +11,6 @@ pub mod chunks;
 pub mod device;
 pub mod kernels;
 pub mod layout;
-pub mod maps;
 pub mod shaders;
 pub mod simulation;
 

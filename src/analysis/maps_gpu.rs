@@ -7,11 +7,22 @@
 
 use glam::DVec3;
 
-use super::device::Gpu;
-use super::kernels::{read_buffer, storage, uniform, Kernel};
-use super::layout::{GpuFillItem, GpuMapsParams, GpuVoxelSphere};
-use crate::analysis::maps::{quantise, PorosityMaps, SolidCounts, VoxelSpheres};
+use crate::analysis::maps::{quantise, PorosityMaps, SolidCounts, VoxelSphere, VoxelSpheres};
+use crate::engine::gpu::device::Gpu;
+use crate::engine::gpu::kernels::{read_buffer, storage, uniform, Kernel};
+use crate::engine::gpu::layout::{GpuFillItem, GpuMapsParams, GpuVoxelSphere};
 use crate::error::{Error, Result};
+
+impl From<&VoxelSphere> for GpuVoxelSphere {
+    fn from(s: &VoxelSphere) -> Self {
+        GpuVoxelSphere {
+            x: s.x,
+            y: s.y,
+            z: s.z,
+            r: s.r,
+        }
+    }
+}
 
 /// `@workgroup_size` of the maps kernels.
 const WORKGROUP: u64 = 64;
