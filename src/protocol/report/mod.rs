@@ -9,6 +9,8 @@
 //! porosity and forces over time; normalised swelling against T*; tablet and wetted-slab
 //! porosity and contact forces over the disintegration.
 
+pub mod reproduction;
+
 use std::fmt::Write as _;
 use std::path::Path;
 
