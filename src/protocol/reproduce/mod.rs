@@ -38,8 +38,8 @@ fn article_config(name: &str) -> Option<&'static str> {
 /// The config of formulation `name` at `scale`. Reduced sizes keep the article's blend and
 /// die aspect (counts scaled by f, die radius by f^(1/3)) and use the quick-start's
 /// scalings (punch 0.25 m/s with mass scaling 100, dt = 1e-7 s: quasi-static, SPEC §13;
-/// swelling with time scaling 1000, mass scaling 10⁴, dt = 1e-6 s); the scalings are
-/// written in every output.
+/// swelling in the default equilibrium coupling, mass scaling 10⁴, dt = 1e-6 s, an update
+/// every 0.1 s); the scalings are written in every output.
 pub fn scaled_config(name: &str, scale: Scale) -> Result<Config> {
     let text = article_config(name).ok_or_else(|| {
         Error::option(
