@@ -58,7 +58,7 @@ fn load(config: Option<&Path>, seed: Option<u64>) -> Result<Setup> {
 fn threads(n: Option<usize>) -> Result<()> {
     if let Some(n) = n {
         if n == 0 {
-            return Err(Error::invalid("--threads", 0, "must be at least 1"));
+            return Err(Error::option("threads", 0, "must be at least 1"));
         }
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)

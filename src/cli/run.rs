@@ -28,8 +28,8 @@ pub fn swell(a: SwellCmd) -> Result<()> {
     let stages = match a.from {
         Some(f) => {
             if run.packing.is_some() {
-                return Err(Error::invalid(
-                    "--packing",
+                return Err(Error::option(
+                    "packing",
                     "set",
                     "swell takes its tablet from --from; leave --packing out",
                 ));
@@ -46,8 +46,8 @@ pub fn swell(a: SwellCmd) -> Result<()> {
 pub fn resume(a: ResumeCmd) -> Result<()> {
     let common = a.common;
     if let Some(seed) = common.seed {
-        return Err(Error::invalid(
-            "--seed",
+        return Err(Error::option(
+            "seed",
             seed,
             "not with resume: the run goes on with its checkpoint's seed",
         ));

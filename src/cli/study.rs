@@ -29,15 +29,18 @@ pub fn sweep(a: SweepCmd) -> Result<()> {
             Some(i) => i,
             None => {
                 let v = std::env::var("SLURM_ARRAY_TASK_ID").map_err(|_| {
-                    Error::invalid(
-                        "--index",
+                    Error::option(
+                        "index",
                         "unset",
                         "a combination index, or SLURM_ARRAY_TASK_ID set by an array job",
                     )
                 })?;
-                v.trim()
-                    .parse()
-                    .map_err(|_| Error::invalid("SLURM_ARRAY_TASK_ID", &v, "a whole number"))?
+                v.trim().parse().map_err(|_| {
+                    Error::Run(format!(
+                        "environment variable SLURM_ARRAY_TASK_ID = {v:?}: must be a whole \
+                             number (the array task's combination)"
+                    ))
+                })?
             }
         };
         let plan = SweepPlan::read(&dir)?;
@@ -56,8 +59,8 @@ pub fn sweep(a: SweepCmd) -> Result<()> {
         ),
     };
     if a.sets.is_empty() {
-        return Err(Error::invalid(
-            "--set",
+        return Err(Error::option(
+            "set",
             "missing",
             "at least one KEY=V1,V2,… to sweep",
         ));
@@ -140,8 +143,8 @@ pub fn calibrate(a: CalibrateCmd) -> Result<()> {
     let goal = match a.profile {
         Some(path) => {
             let Some(final_porosity) = a.final_porosity else {
-                return Err(Error::invalid(
-                    "--final-porosity",
+                return Err(Error::option(
+                    "final_porosity",
                     "unset",
                     "--profile needs the measured final porosity (after ejection) \
                      that kp is fitted to",
@@ -149,8 +152,8 @@ pub fn calibrate(a: CalibrateCmd) -> Result<()> {
             };
             let profile = read_profile(&path)?;
             if !(0.0..1.0).contains(&final_porosity) {
-                return Err(Error::invalid(
-                    "--final-porosity",
+                return Err(Error::option(
+                    "final_porosity",
                     final_porosity,
                     "must be a fraction in [0, 1)",
                 ));
@@ -161,8 +164,8 @@ pub fn calibrate(a: CalibrateCmd) -> Result<()> {
             }
         }
         None if a.target.is_empty() => {
-            return Err(Error::invalid(
-                "--profile/--target",
+            return Err(Error::option(
+                "profile/--target",
                 "neither",
                 "give a measured profile or at least one PRESSURE_MPA:POROSITY target",
             ))

@@ -12,8 +12,8 @@ use super::load;
 /// `tabletdem bench`: particle-steps per second of the engines against the particle count.
 pub fn bench(a: BenchCmd) -> Result<()> {
     if !(a.budget.is_finite() && a.budget >= 1.0) {
-        return Err(Error::invalid(
-            "--budget",
+        return Err(Error::option(
+            "budget",
             a.budget,
             "a number of particle-steps ≥ 1",
         ));
@@ -23,8 +23,8 @@ pub fn bench(a: BenchCmd) -> Result<()> {
         .iter()
         .find(|&&n| n == 0 || n as u64 > MAX_PARTICLES)
     {
-        return Err(Error::invalid(
-            "--particles",
+        return Err(Error::option(
+            "particles",
             n,
             format!("counts 1..={MAX_PARTICLES}"),
         ));
@@ -33,11 +33,7 @@ pub fn bench(a: BenchCmd) -> Result<()> {
     let gpu = match a.engines {
         BenchEngines::Cpu => None,
         BenchEngines::Gpu => Some(Gpu::new()?.ok_or_else(|| {
-            Error::invalid(
-                "--engines",
-                "gpu",
-                "no GPU adapter found (try --engines cpu)",
-            )
+            Error::option("engines", "gpu", "no GPU adapter found (try --engines cpu)")
         })?),
         BenchEngines::Both => Gpu::new()?,
     };
