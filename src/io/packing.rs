@@ -55,8 +55,43 @@ pub fn parse_packing(text: &str, origin: &str) -> Result<Vec<PackedSphere>> {
     parse_lines(text.lines().map(Ok), origin, MAX_PARTICLES)
 }
 
+/// Feeds lines (each `Ok(line)`, or the `Err` that says why a line could not be read) to
+/// the CSV reader as one stream, a line at a time, so that the reader's line numbers are
+/// the file's and a line that could not be read stops it there.
+struct LineStream<I> {
+    lines: I,
+    buf: Vec<u8>,
+    at: usize,
+}
+
+impl<I, S> std::io::Read for LineStream<I>
+where
+    I: Iterator<Item = std::result::Result<S, String>>,
+    S: AsRef<str>,
+{
+    fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+        while self.at == self.buf.len() {
+            match self.lines.next() {
+                None => return Ok(0),
+                Some(Err(why)) => return Err(std::io::Error::other(why)),
+                Some(Ok(line)) => {
+                    self.buf.clear();
+                    self.buf.extend_from_slice(line.as_ref().as_bytes());
+                    self.buf.push(b'\n');
+                    self.at = 0;
+                }
+            }
+        }
+        let n = out.len().min(self.buf.len() - self.at);
+        out[..n].copy_from_slice(&self.buf[self.at..self.at + n]);
+        self.at += n;
+        Ok(n)
+    }
+}
+
 /// Parses packing rows from `lines` (an `Err` is a line that could not be read, already
-/// naming its line), refusing more than `max_spheres` spheres as soon as the count passes it.
+/// naming its line) through the `csv` crate (quoted fields allowed, fields trimmed, blank
+/// lines skipped), refusing more than `max_spheres` spheres as soon as the count passes it.
 fn parse_lines<S: AsRef<str>>(
     lines: impl Iterator<Item = std::result::Result<S, String>>,
     origin: &str,
@@ -66,32 +101,53 @@ fn parse_lines<S: AsRef<str>>(
         path: origin.to_string(),
         message,
     };
-    let mut lines = lines.enumerate().filter(|(_, l)| match l {
-        Ok(l) => !l.as_ref().trim().is_empty(),
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(LineStream {
+            lines,
+            buf: Vec::new(),
+            at: 0,
+        });
+    let mut records = reader.records().filter(|r| match r {
+        Ok(r) => !r.iter().all(str::is_empty),
         Err(_) => true,
     });
-    match lines.next() {
-        Some((_, Err(e))) => return Err(err(e)),
-        Some((_, Ok(h))) if h.as_ref().trim() == HEADER => {}
-        Some((_, Ok(h))) => {
-            return Err(err(format!(
-                "line 1: header {:?} must be {HEADER:?}",
-                short(h.as_ref())
-            )))
+    // A line the stream could not read carries its own message; anything else is the
+    // CSV reader's (e.g. an unclosed quote), with its line.
+    let record = |r: std::result::Result<csv::StringRecord, csv::Error>| {
+        r.map_err(|e| match e.kind() {
+            csv::ErrorKind::Io(io) => err(io.to_string()),
+            _ => err(format!(
+                "line {}: not CSV: {e}",
+                e.position().map_or(0, |p| p.line())
+            )),
+        })
+    };
+    match records.next() {
+        Some(h) => {
+            let h = record(h)?;
+            let header: Vec<&str> = h.iter().collect();
+            if header.join(",") != HEADER {
+                return Err(err(format!(
+                    "line 1: header {:?} must be {HEADER:?}",
+                    short(&header.join(","))
+                )));
+            }
         }
         None => return Err(err(format!("empty file: expected the header {HEADER:?}"))),
     }
     let mut out = Vec::new();
-    for (k, line) in lines {
-        let n = k + 1;
-        let line = line.map_err(err)?;
+    for r in records {
+        let fields = record(r)?;
+        let n = fields.position().map_or(0, |p| p.line());
         if out.len() as u64 >= max_spheres {
             return Err(err(format!(
                 "line {n}: more than {max_spheres} spheres: a packing may hold at most \
                  {max_spheres} (the largest particle count of a run)"
             )));
         }
-        let fields: Vec<&str> = line.as_ref().split(',').map(str::trim).collect();
         if fields.len() != 6 {
             return Err(err(format!(
                 "line {n}: {} fields, expected 6 ({HEADER})",
@@ -101,14 +157,14 @@ fn parse_lines<S: AsRef<str>>(
         let id: u32 = fields[0].parse().map_err(|_| {
             err(format!(
                 "line {n}: id = {:?}: must be an integer 0..2³²",
-                short(fields[0])
+                short(&fields[0])
             ))
         })?;
         let num = |i: usize, name: &str| -> Result<f64> {
             let v: f64 = fields[i].parse().map_err(|_| {
                 err(format!(
                     "line {n}: {name} = {:?}: must be a number (m)",
-                    short(fields[i])
+                    short(&fields[i])
                 ))
             })?;
             if v.is_finite() {
@@ -250,6 +306,9 @@ mod tests {
             let e = parse_packing(text, "p.csv").unwrap_err().to_string();
             assert!(e.contains(want), "{text:?}: {e}");
         }
+        // A CSV reader: a quoted field may hold a comma; spaces around fields are trimmed.
+        let q = parse_packing("id,x,y,z,r,material\n0, 1,2,3,1,\"A, B\"\n", "p.csv").unwrap();
+        assert_eq!((q[0].pos.x, q[0].material.as_str()), (1.0, "A, B"));
     }
 
     #[test]

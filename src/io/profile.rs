@@ -29,26 +29,38 @@ pub struct MeasuredProfile {
 const TIME_NAMES: [&str; 2] = ["t_s", "time_s"];
 const DISPLACEMENT_NAMES: [&str; 1] = ["displacement_m"];
 
-/// Parses profile CSV text; `origin` names it in errors.
+/// Parses profile CSV text (the `csv` crate: quoted fields allowed, fields trimmed, `#`
+/// lines and blank lines skipped); `origin` names it in errors, with the line.
 pub fn parse_profile(text: &str, origin: &str) -> Result<MeasuredProfile> {
     let err = |message: String| Error::Packing {
         path: origin.to_string(),
         message,
     };
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
-    let Some((_, header)) = lines.next() else {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .comment(Some(b'#'))
+        .from_reader(text.as_bytes());
+    let mut records = reader.records().filter(|r| match r {
+        Ok(r) => !r.iter().all(str::is_empty),
+        Err(_) => true,
+    });
+    let record = |r: std::result::Result<csv::StringRecord, csv::Error>| {
+        r.map_err(|e| err(format!("not CSV: {e}")))
+    };
+    let Some(header) = records.next() else {
         return Err(err(
             "empty file: expected a header `t_s,porosity` or `displacement_m,porosity`".into(),
         ));
     };
-    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let header = record(header)?;
+    let names: Vec<&str> = header.iter().collect();
     if names.len() != 2 {
         return Err(err(format!(
-            "header {header:?} has {} column(s): expected two, `t_s,porosity` or \
+            "header {:?} has {} column(s): expected two, `t_s,porosity` or \
              `displacement_m,porosity`",
+            names.join(","),
             names.len()
         )));
     }
@@ -69,9 +81,9 @@ pub fn parse_profile(text: &str, origin: &str) -> Result<MeasuredProfile> {
         )));
     }
     let (mut x, mut porosity) = (Vec::new(), Vec::new());
-    for (k, line) in lines {
-        let n = k + 1;
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+    for r in records {
+        let fields = record(r)?;
+        let n = fields.position().map_or(0, |p| p.line());
         if fields.len() != 2 {
             return Err(err(format!(
                 "line {n}: {} field(s), expected 2",
@@ -86,7 +98,7 @@ pub fn parse_profile(text: &str, origin: &str) -> Result<MeasuredProfile> {
                 .ok_or_else(|| {
                     err(format!(
                         "line {n}: {} = {:?}: must be a finite number",
-                        names[i], fields[i]
+                        names[i], &fields[i]
                     ))
                 })
         };
@@ -138,6 +150,13 @@ mod tests {
             "p",
         );
         assert_eq!(d.unwrap().axis, ProfileAxis::Displacement);
+        // A real CSV reader: quoted fields, blank lines and comments between rows.
+        let q = parse_profile(
+            "\"t_s\",\"porosity\"\n\n0,\"0.5\"\n# a note\n1,0.4\n\n2,0.3\n",
+            "p",
+        )
+        .unwrap();
+        assert_eq!(q.porosity, vec![0.5, 0.4, 0.3]);
     }
 
     #[test]
@@ -169,6 +188,11 @@ mod tests {
                 "must be a finite number",
             ),
             ("t_s,porosity\n0,0.5\n1,0.4\n", "2 data line(s)"),
+            // The line counts the blank and comment lines before it.
+            (
+                "t_s,porosity\n\n# c\n0,0.5\n1,x\n",
+                "line 5: porosity = \"x\"",
+            ),
         ];
         for (text, want) in cases {
             let e = parse_profile(text, "m.csv").unwrap_err().to_string();
