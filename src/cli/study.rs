@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+use clap::ValueEnum;
+
 use tabletdem::io::profile::read_profile;
 use tabletdem::protocol::analyze::{self as analysis, AnalyzeOptions};
 use tabletdem::protocol::calibrate::{run_calibration, CalibrateOptions, Goal};
@@ -11,7 +13,6 @@ use tabletdem::protocol::sweep::{self, shell_quote, ArrayCommands, SweepPlan, Sw
 use tabletdem::{Error, Result};
 
 use super::args::{AnalyzeCmd, CalibrateCmd, ReproduceCmd, SweepCmd};
-use super::values::BackendArg;
 use super::{default_output, load, threads, values};
 
 /// `tabletdem sweep`: a config run once per combination of values, locally, as a Slurm
@@ -79,11 +80,12 @@ pub fn sweep(a: SweepCmd) -> Result<()> {
         let dir = std::fs::canonicalize(&dir).map_err(|e| Error::io("open", &dir, e))?;
         let exe =
             std::env::current_exe().map_err(|e| Error::io("find", Path::new("tabletdem"), e))?;
-        let backend = match a.backend {
-            BackendArg::Auto => "auto",
-            BackendArg::Gpu => "gpu",
-            BackendArg::Cpu => "cpu",
-        };
+        // The flag's own spelling of the value, as clap parses it back.
+        let backend = a
+            .backend
+            .to_possible_value()
+            .expect("every --backend value has a name");
+        let backend = backend.get_name();
         let (exe, quoted_dir) = (shell_quote(&exe), shell_quote(&dir));
         let commands = ArrayCommands {
             task: format!(

@@ -10,7 +10,7 @@ use crate::physics::swelling::{uptake, SwellingMaterial};
 
 /// Calls `visit(i, j, |Fn|)` for every touching pair i < j of a state, with the normal
 /// force from the contact's history (the law evaluated without advancing it).
-pub fn touching_pairs(sim: &Simulation, mut visit: impl FnMut(usize, usize, f64)) {
+fn touching_pairs(sim: &Simulation, mut visit: impl FnMut(usize, usize, f64)) {
     let p = &sim.particles;
     let nl = &sim.neighbours;
     if nl.offsets.len() != p.len() + 1 {
