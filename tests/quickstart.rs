@@ -148,6 +148,7 @@ fn the_quickstart_writes_every_listed_output_and_documented_field() {
         "plots/compaction_pressure.svg",
         "plots/compaction_porosity.svg",
         "plots/compaction_forces.svg",
+        "plots/compaction_heckel.svg",
         "plots/swelling_t_star.svg",
         "plots/swelling_porosity.svg",
         "plots/swelling_forces.svg",
@@ -222,7 +223,7 @@ fn the_report_loads_and_shows_every_figure() {
         })
         .count();
     assert_eq!(maps, 9, "maps at 0, 1, 3 s along x, y, z");
-    let expected = 3 + 3 + 4 + maps;
+    let expected = 4 + 3 + 4 + maps;
     assert_eq!(html.matches("<figure ").count(), expected);
     assert_eq!(html.matches("<figcaption>").count(), expected);
     for section in ["Settings", "Compaction", "Disintegration", "Figures"] {
@@ -279,6 +280,7 @@ fn every_plot_parses_as_xml_and_shows_its_axis_labels() {
     // in the label). A plot that is not listed here fails: a new figure names its axes.
     let labels: &[(&str, &str, &str)] = &[
         ("plots/compaction_forces.svg", "time (ms)", "force (N)"),
+        ("plots/compaction_heckel.svg", "pressure (MPa)", "ln(1/ε)"),
         ("plots/compaction_porosity.svg", "time (ms)", "porosity"),
         (
             "plots/compaction_pressure.svg",

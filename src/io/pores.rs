@@ -35,6 +35,11 @@ pub const PORE_COLUMNS: [&str; 17] = [
 
 /// The PSD plot's x axis ends where this fraction of each distribution lies below.
 const PSD_PLOT_QUANTILE: f64 = 0.999;
+/// The pore-size distribution plot takes a logarithmic size axis when its largest plotted
+/// size is more than this many times its small sizes (two decades; see `psd_axis`)…
+const PSD_LOG_AXIS_SPAN: f64 = 100.0;
+/// …the small sizes being those below which this fraction of a distribution lies.
+const PSD_LOG_LOW_QUANTILE: f64 = 0.01;
 
 /// A labelled time at which a pore-size distribution is shown.
 #[derive(Debug, Clone)]
@@ -159,26 +164,20 @@ pub fn write_pore_study(
             normalised_density(&edges, &counts),
         );
     }
-    // The x axis up to the diameter below which 99.9% of each distribution lies: a few
-    // very large pores would otherwise squeeze the plot.
-    let reach = chosen
-        .iter()
-        .map(|(_, r)| {
-            let total: u64 = r.histogram.iter().sum();
-            let mut acc = 0;
-            let k = r
-                .histogram
-                .iter()
-                .position(|&c| {
-                    acc += c;
-                    acc as f64 >= PSD_PLOT_QUANTILE * total as f64
-                })
-                .unwrap_or(0);
-            edges[(k + 1).min(bins)]
-        })
-        .fold(0.0, f64::max);
-    if bins > 0 && reach > 0.0 {
-        plot.x_range(0.0, reach).write(&pores.join("psd.svg"))?;
+    if let Some(axis) = psd_axis(
+        &edges,
+        chosen
+            .iter()
+            .map(|(p, r)| (p.label.as_str(), &r.histogram[..])),
+    ) {
+        plot = plot.x_range(axis.lo_um, axis.hi_um);
+        if axis.log {
+            plot = plot.log_x();
+        }
+        if let Some(note) = axis.note {
+            plot = plot.note(note);
+        }
+        plot.write(&pores.join("psd.svg"))?;
     }
 
     // PS/PS0 height profiles.
@@ -266,4 +265,142 @@ pub fn write_pore_study(
         }
     }
     Ok(())
+}
+
+/// The x axis of the pore-size distribution plot: from the data, not the largest pore.
+#[derive(Debug, Clone, PartialEq)]
+struct PsdAxis {
+    lo_um: f64,
+    hi_um: f64,
+    /// A logarithmic axis: the distributions span more than [`PSD_LOG_AXIS_SPAN`].
+    log: bool,
+    /// The pore bodies beyond `hi_um`, counted per distribution (None when there are none).
+    note: Option<String>,
+}
+
+/// The x axis of the distributions `hists` (label, counts per bin of `edges`): up to the
+/// diameter below which [`PSD_PLOT_QUANTILE`] of each distribution lies, so a few very large
+/// pores do not squeeze the plot, with the pore bodies past it counted in a note. The axis is
+/// logarithmic when that diameter is more than [`PSD_LOG_AXIS_SPAN`] times the upper edge of
+/// the bin that holds the lowest [`PSD_LOG_LOW_QUANTILE`] of a distribution (the upper edge:
+/// bins of a fixed width do not make a distribution span decades), and then starts at the
+/// lowest non-empty bin's lower edge (half its upper edge when that is 0). None without data.
+fn psd_axis<'a>(
+    edges: &[f64],
+    hists: impl Iterator<Item = (&'a str, &'a [u64])>,
+) -> Option<PsdAxis> {
+    let bins = edges.len().checked_sub(1)?;
+    let hists: Vec<(&str, &[u64])> = hists.collect();
+    // The first bin at which a distribution's running count reaches `q` of its total.
+    let quantile_bin = |h: &[u64], q: f64| {
+        let total: u64 = h.iter().sum();
+        let mut acc = 0;
+        h.iter()
+            .position(|&c| {
+                acc += c;
+                acc as f64 >= q * total as f64
+            })
+            .unwrap_or(0)
+    };
+    let filled: Vec<&[u64]> = hists
+        .iter()
+        .map(|(_, h)| &h[..h.len().min(bins)])
+        .filter(|h| h.iter().any(|&c| c > 0))
+        .collect();
+    let reach = filled
+        .iter()
+        .map(|h| quantile_bin(h, PSD_PLOT_QUANTILE) + 1)
+        .max()?;
+    let small = filled
+        .iter()
+        .map(|h| edges[quantile_bin(h, PSD_LOG_LOW_QUANTILE) + 1])
+        .fold(f64::INFINITY, f64::min);
+    let first = filled
+        .iter()
+        .filter_map(|h| h.iter().position(|&c| c > 0))
+        .min()?;
+    let hi_um = edges[reach];
+    let log = small > 0.0 && hi_um / small > PSD_LOG_AXIS_SPAN;
+    let lo_log = if edges[first] > 0.0 {
+        edges[first]
+    } else {
+        0.5 * edges[first + 1]
+    };
+    let beyond: Vec<String> = hists
+        .iter()
+        .filter_map(|(label, h)| {
+            let total: u64 = h.iter().sum();
+            let out: u64 = h.iter().skip(reach).sum();
+            (out > 0).then(|| format!("{out} of {total} at {label}"))
+        })
+        .collect();
+    let note = (!beyond.is_empty()).then(|| {
+        format!(
+            "not shown: the pore bodies beyond {hi_um} µm ({})",
+            beyond.join(", ")
+        )
+    });
+    Some(PsdAxis {
+        lo_um: if log { lo_log } else { 0.0 },
+        hi_um,
+        log,
+        note,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn edges(bins: usize, width: f64) -> Vec<f64> {
+        (0..=bins).map(|b| b as f64 * width).collect()
+    }
+
+    #[test]
+    fn psd_axis_ends_at_the_quantile_and_counts_what_lies_beyond() {
+        // 1,000 pore bodies between 6 and 22 µm and one at 98 µm: the axis ends at 22 µm
+        // (99.9% of 1,001 is 999.999, reached by the 1,000th), linear from 0.
+        let e = edges(50, 2.0);
+        let mut h = vec![0u64; 50];
+        h[3..11].fill(125);
+        h[49] = 1;
+        assert_eq!(h.iter().sum::<u64>(), 1001);
+        let axis = psd_axis(&e, [("t0", &h[..])].into_iter()).unwrap();
+        // Linear: 1% of the pores lie below 8 µm, the upper edge of their bin.
+        assert_eq!(
+            axis,
+            PsdAxis {
+                lo_um: 0.0,
+                hi_um: 22.0,
+                log: false,
+                note: Some("not shown: the pore bodies beyond 22 µm (1 of 1001 at t0)".into()),
+            }
+        );
+    }
+
+    #[test]
+    fn psd_axis_is_logarithmic_over_decades() {
+        // Equal numbers at 1, 500 and 1,500 µm: the whole range is shown, on a log axis from
+        // the lowest non-empty bin; a distribution that starts in the first bin (lower edge 0)
+        // starts the axis at half that bin's upper edge.
+        let e = edges(2000, 1.0);
+        let mut h = vec![0u64; 2000];
+        h[1] = 100;
+        h[500] = 100;
+        h[1500] = 100;
+        let axis = psd_axis(&e, [("t0", &h[..])].into_iter()).unwrap();
+        assert_eq!((axis.lo_um, axis.hi_um, axis.log), (1.0, 1501.0, true));
+        assert_eq!(axis.note, None);
+        let mut g = h.clone();
+        g[0] = 100;
+        let axis = psd_axis(&e, [("t0", &h[..]), ("t1", &g[..])].into_iter()).unwrap();
+        assert_eq!((axis.lo_um, axis.log), (0.5, true));
+    }
+
+    #[test]
+    fn psd_axis_needs_data() {
+        let e = edges(4, 2.0);
+        assert_eq!(psd_axis(&e, [("t0", &[0u64; 4][..])].into_iter()), None);
+        assert_eq!(psd_axis(&[], std::iter::empty()), None);
+    }
 }

@@ -1,15 +1,23 @@
-//! SVG plots for run outputs: pore-size histograms, time series, profiles, compaction curves.
+//! SVG plots for run outputs: pore-size histograms, time series, profiles, compaction curves,
+//! drawn by `plotters` through its SVG backend.
 //!
 //! A [`Plot`] holds a title, axis labels (units go in the label text, e.g.
-//! `"pore diameter (µm)"`), optional fixed axis ranges and a list of [`PlotSeries`]: lines,
-//! scatter points and histograms (bars, overlaid with transparency). [`Plot::render`] gives a
-//! self-contained SVG 1.1 document — no external fonts, CSS or scripts, `font-family="sans-serif"`
-//! — and [`Plot::write`] writes it atomically.
+//! `"pore diameter (µm)"`), an optional note under the title, optional fixed axis ranges, a
+//! linear or logarithmic [`Scale`] per axis and a list of [`PlotSeries`]: lines, scatter points
+//! and histograms (bars, overlaid with transparency). [`Plot::render`] gives a self-contained
+//! SVG document and [`Plot::write`] writes it atomically. Text is plain SVG `<text>` in the
+//! viewer's `sans-serif` (plotters is built without a font feature: no font files, no system
+//! font library), so the report that inlines the plots stays one self-contained page.
 //!
-//! Rendering never fails: non-finite points are left out (a line breaks there), empty series draw
-//! nothing, a single value or an all-equal range is widened, and text is XML-escaped. Axis ticks
-//! are "nice" (1, 2 or 5 × 10^k); an automatic range is the smallest span of ticks that holds the
-//! data, and a histogram's value axis always includes 0.
+//! plotters draws the frame, grid, tick marks, labels, series and legend; this module chooses
+//! what it is given. Ticks are "nice" (1, 2 or 5 × 10^k) and labelled without rounding noise;
+//! an automatic range is the smallest span of ticks that holds the data, and a histogram's
+//! value axis always includes 0. A logarithmic axis runs over whole decades (ticks at 1, 2
+//! and 5 × 10^k when it spans at most two) and leaves out values ≤ 0.
+//!
+//! Rendering draws whatever it is given: non-finite points (and points outside a fixed range)
+//! are left out, breaking a line there; empty series draw nothing; a single value or an
+//! all-equal range is widened; text is XML-escaped.
 //!
 //! ```
 //! use tabletdem::io::svg::Plot;
@@ -17,12 +25,22 @@
 //! let svg = Plot::new("Mean pore size", "time (s)", "mean pore diameter (µm)")
 //!     .line_with_markers("tablet A", vec![(0.0, 12.0), (10.0, 14.5), (20.0, 15.1)])
 //!     .line("tablet B", vec![(0.0, 11.0), (10.0, 13.0), (20.0, 16.2)])
-//!     .render();
-//! assert!(svg.starts_with("<?xml"));
+//!     .render()
+//!     .unwrap();
+//! assert!(svg.contains("<svg"));
 //! ```
 
-use std::fmt::{self, Write as _};
+use std::ops::Range;
 use std::path::Path;
+
+use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
+use plotters::coord::Shift;
+use plotters::prelude::{
+    Cartesian2d, ChartBuilder, ChartContext, Circle, Color, DashedLineSeries, DrawingArea,
+    EmptyElement, FontDesc, FontStyle, IntoDrawingArea, IntoFont, PathElement, RGBColor, Rectangle,
+    SVGBackend, SeriesLabelPosition, Text,
+};
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::error::{Error, Result};
 
@@ -36,51 +54,53 @@ pub const MIN_SIZE_PX: f64 = 160.0;
 /// Series colours: the Okabe–Ito colour-blind-safe palette (Okabe & Ito 2008, "Color Universal
 /// Design"), ordered most distinct first on white; yellow is last because it is faint on white.
 /// Series `i` takes colour `i % 8`; lines past the eighth are also dashed.
-pub const PALETTE: [&str; 8] = [
-    "#0072B2", "#D55E00", "#009E73", "#E69F00", "#CC79A7", "#56B4E9", "#000000", "#F0E442",
+pub const PALETTE: [RGBColor; 8] = [
+    RGBColor(0x00, 0x72, 0xB2),
+    RGBColor(0xD5, 0x5E, 0x00),
+    RGBColor(0x00, 0x9E, 0x73),
+    RGBColor(0xE6, 0x9F, 0x00),
+    RGBColor(0xCC, 0x79, 0xA7),
+    RGBColor(0x56, 0xB4, 0xE9),
+    RGBColor(0x00, 0x00, 0x00),
+    RGBColor(0xF0, 0xE4, 0x42),
 ];
-/// Dash patterns for each further pass through [`PALETTE`] (solid first).
-const DASHES: [&str; 4] = ["", "6 3", "2 3", "8 3 2 3"];
+/// Dash and gap lengths (px) of lines on the second pass through [`PALETTE`].
+const DASH_PX: (u32, u32) = (6, 3);
 
+/// Room on the right of the plot area (px), at least.
 const MARGIN_RIGHT_PX: f64 = 18.0;
-const MARGIN_TOP_PX: f64 = 38.0;
-const MARGIN_BOTTOM_PX: f64 = 52.0;
-/// Gap between the canvas edge and the rotated y label, and between labels and tick labels.
+/// Room above the title (px).
+const MARGIN_TOP_PX: f64 = 10.0;
+/// Gap between the canvas edge and the axis labels, and between labels and tick labels.
 const GAP_PX: f64 = 8.0;
 const FONT_TITLE_PX: f64 = 15.0;
 const FONT_LABEL_PX: f64 = 13.0;
 const FONT_TICK_PX: f64 = 11.0;
-/// Average advance of a sans-serif glyph as a fraction of the font size; sizes the legend box and
-/// the left margin, since the real font is not known when writing the file.
+const FONT_NOTE_PX: f64 = 11.0;
+/// plotters' SVG backend writes `font-size` as the style's size over this factor (its
+/// convention for the glyph box): sizes are multiplied by it so the SVG says the size meant.
+const PLOTTERS_FONT_FACTOR: f64 = 1.24;
+/// Average advance of a sans-serif glyph as a fraction of the font size; sizes the left and
+/// right margins, since the real font is not known when writing the file.
 const GLYPH_WIDTH_EM: f64 = 0.6;
-/// Drop from a line's middle to the baseline of digits centred on it, as a fraction of the font
-/// size (about half the digit height).
-const BASELINE_TO_MIDDLE_EM: f64 = 0.35;
 const TICK_LENGTH_PX: f64 = 5.0;
 /// Gap between a tick mark's end and its label.
 const TICK_LABEL_GAP_PX: f64 = 3.0;
-/// Baseline of the title, from the canvas top.
-const TITLE_BASELINE_PX: f64 = 26.0;
 /// About one tick per this many px of axis (5 ticks on the default canvas).
 const TICK_SPACING_X_PX: f64 = 110.0;
 const TICK_SPACING_Y_PX: f64 = 66.0;
-const LINE_WIDTH_PX: f64 = 1.8;
-const MARKER_RADIUS_PX: f64 = 3.0;
-/// Markers are clipped this far outside the plot area, so a point on the frame shows whole.
-const MARKER_CLIP_PAD_PX: f64 = MARKER_RADIUS_PX + 1.0;
+const LINE_WIDTH_PX: u32 = 2;
+const MARKER_RADIUS_PX: i32 = 3;
 const BAR_FILL_OPACITY: f64 = 0.35;
-const LEGEND_ROW_PX: f64 = 16.0;
-const LEGEND_PAD_PX: f64 = 6.0;
-const LEGEND_SWATCH_PX: f64 = 20.0;
-/// Width and height of a histogram's legend swatch.
-const LEGEND_BAR_SWATCH_PX: (f64, f64) = (14.0, 9.0);
+/// Length of a line's legend swatch (px).
+const LEGEND_SWATCH_PX: i32 = 20;
 /// The legend box is slightly see-through so data behind it is not wholly lost.
 const LEGEND_FILL_OPACITY: f64 = 0.85;
-const LEGEND_BORDER_COLOUR: &str = "#bbbbbb";
-const BACKGROUND_COLOUR: &str = "#ffffff";
-const TEXT_COLOUR: &str = "#222222";
-const AXIS_COLOUR: &str = "#444444";
-const GRID_COLOUR: &str = "#dddddd";
+const LEGEND_BORDER_COLOUR: RGBColor = RGBColor(0xbb, 0xbb, 0xbb);
+const BACKGROUND_COLOUR: RGBColor = RGBColor(0xff, 0xff, 0xff);
+const TEXT_COLOUR: RGBColor = RGBColor(0x22, 0x22, 0x22);
+const AXIS_COLOUR: RGBColor = RGBColor(0x44, 0x44, 0x44);
+const GRID_COLOUR: RGBColor = RGBColor(0xdd, 0xdd, 0xdd);
 /// Tick labels switch to `m×10ⁿ` at or above this magnitude…
 const SCIENTIFIC_ABOVE: f64 = 1.0e5;
 /// …or when fixed notation would need more decimals than this.
@@ -91,11 +111,12 @@ const TICK_EPS: f64 = 1.0e-9;
 const DEGENERATE_SPAN: f64 = 1.0e-12;
 /// Data values are clamped to ±this when finding a range, so the span stays finite.
 const DATA_LIMIT: f64 = 1.0e300;
-/// Pixel coordinates are clamped to ±this, so a point far outside a fixed range still gives a
-/// short number (the clip path hides it).
+/// Pixel coordinates are clamped to ±this, so a far-off value still gives a short number.
 const COORD_LIMIT_PX: f64 = 1.0e5;
 /// At most this many ticks are generated, whatever the range.
 const MAX_TICKS: f64 = 1000.0;
+/// A logarithmic axis of at most this many decades also has ticks at 2 and 5 × 10^k.
+const LOG_FINE_TICK_DECADES: f64 = 2.0;
 
 /// One data series of a [`Plot`].
 #[derive(Debug, Clone, PartialEq)]
@@ -141,6 +162,26 @@ pub enum Corner {
     BottomLeft,
 }
 
+/// How an axis maps values to positions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Scale {
+    #[default]
+    Linear,
+    /// Base-10 logarithmic; values ≤ 0 are not drawn.
+    Log,
+}
+
+impl Scale {
+    /// Where `v` sits along an axis of this scale (log10 for [`Scale::Log`]; −∞ for v ≤ 0).
+    fn to_axis(self, v: f64) -> f64 {
+        match self {
+            Scale::Linear => v,
+            Scale::Log if v > 0.0 => v.log10(),
+            Scale::Log => f64::NEG_INFINITY,
+        }
+    }
+}
+
 /// A 2-D plot: labels, ranges and series. Build it with [`Plot::new`] and the chained methods,
 /// or fill the public fields directly.
 #[derive(Debug, Clone, PartialEq)]
@@ -150,10 +191,14 @@ pub struct Plot {
     pub x_label: String,
     /// Y-axis label, units included, e.g. `"PS/PS0 (–)"`.
     pub y_label: String,
-    /// Fixed x range `(lo, hi)`; `None` fits the data.
+    /// A line under the title (e.g. how many values lie outside the plotted range).
+    pub note: Option<String>,
+    /// Fixed x range `(lo, hi)` in data units; `None` fits the data.
     pub x_range: Option<(f64, f64)>,
-    /// Fixed y range `(lo, hi)`; `None` fits the data.
+    /// Fixed y range `(lo, hi)` in data units; `None` fits the data.
     pub y_range: Option<(f64, f64)>,
+    pub x_scale: Scale,
+    pub y_scale: Scale,
     pub width_px: f64,
     pub height_px: f64,
     /// Used when there is more than one series.
@@ -172,8 +217,11 @@ impl Plot {
             title: title.into(),
             x_label: x_label.into(),
             y_label: y_label.into(),
+            note: None,
             x_range: None,
             y_range: None,
+            x_scale: Scale::Linear,
+            y_scale: Scale::Linear,
             width_px: DEFAULT_WIDTH_PX,
             height_px: DEFAULT_HEIGHT_PX,
             legend_corner: Corner::default(),
@@ -181,15 +229,33 @@ impl Plot {
         }
     }
 
-    /// Fixes the x range (data outside it is clipped).
+    /// Fixes the x range (data outside it is left out).
     pub fn x_range(mut self, lo: f64, hi: f64) -> Self {
         self.x_range = Some((lo, hi));
         self
     }
 
-    /// Fixes the y range (data outside it is clipped).
+    /// Fixes the y range (data outside it is left out).
     pub fn y_range(mut self, lo: f64, hi: f64) -> Self {
         self.y_range = Some((lo, hi));
+        self
+    }
+
+    /// A logarithmic x axis.
+    pub fn log_x(mut self) -> Self {
+        self.x_scale = Scale::Log;
+        self
+    }
+
+    /// A logarithmic y axis.
+    pub fn log_y(mut self) -> Self {
+        self.y_scale = Scale::Log;
+        self
+    }
+
+    /// A line of text under the title.
+    pub fn note(mut self, note: impl Into<String>) -> Self {
+        self.note = Some(note.into());
         self
     }
 
@@ -260,8 +326,8 @@ impl Plot {
     }
 
     /// Checks what [`Plot::render`] would otherwise quietly work around: a canvas smaller than
-    /// [`MIN_SIZE_PX`], a fixed range that is not finite with `lo < hi`, and a histogram whose
-    /// edges are not one more than its heights.
+    /// [`MIN_SIZE_PX`], a fixed range that is not finite with `lo < hi` (and `lo > 0` on a
+    /// logarithmic axis), and a histogram whose edges are not one more than its heights.
     pub fn validate(&self) -> Result<()> {
         for (field, v) in [
             ("plot.width_px", self.width_px),
@@ -275,17 +341,18 @@ impl Plot {
                 ));
             }
         }
-        for (field, range) in [
-            ("plot.x_range", self.x_range),
-            ("plot.y_range", self.y_range),
+        for (field, range, scale) in [
+            ("plot.x_range", self.x_range, self.x_scale),
+            ("plot.y_range", self.y_range, self.y_scale),
         ] {
             if let Some((lo, hi)) = range {
-                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                    return Err(Error::invalid(
-                        field,
-                        format!("({lo}, {hi})"),
-                        "finite (lo, hi) with lo < hi",
-                    ));
+                let positive = scale == Scale::Linear || lo > 0.0;
+                if !(lo.is_finite() && hi.is_finite() && lo < hi && positive) {
+                    let allowed = match scale {
+                        Scale::Linear => "finite (lo, hi) with lo < hi",
+                        Scale::Log => "finite (lo, hi) with 0 < lo < hi (logarithmic axis)",
+                    };
+                    return Err(Error::invalid(field, format!("({lo}, {hi})"), allowed));
                 }
             }
         }
@@ -311,23 +378,32 @@ impl Plot {
     /// Writes the SVG atomically, after [`Plot::validate`].
     pub fn write(&self, path: &Path) -> Result<()> {
         self.validate()?;
-        super::write_atomic(path, self.render().as_bytes())
+        super::write_atomic(path, self.render()?.as_bytes())
     }
 
-    /// The SVG 1.1 document. Never fails; see the module documentation for how odd input is
-    /// drawn.
-    pub fn render(&self) -> String {
-        let width = finite_or(self.width_px, DEFAULT_WIDTH_PX).max(1.0);
-        let height = finite_or(self.height_px, DEFAULT_HEIGHT_PX).max(1.0);
-        let plot_h = (height - MARGIN_TOP_PX - MARGIN_BOTTOM_PX).max(1.0);
+    /// The SVG document. Odd input is drawn as the module documentation says; the error is
+    /// plotters' own (it has none to give on an in-memory SVG, but its API can).
+    pub fn render(&self) -> Result<String> {
+        let width = finite_or(self.width_px, DEFAULT_WIDTH_PX).clamp(1.0, COORD_LIMIT_PX);
+        let height = finite_or(self.height_px, DEFAULT_HEIGHT_PX).clamp(1.0, COORD_LIMIT_PX);
+        let title_h = MARGIN_TOP_PX + FONT_TITLE_PX + GAP_PX;
+        let note_h = if self.note.is_some() {
+            FONT_NOTE_PX + GAP_PX
+        } else {
+            0.0
+        };
+        let bottom_h =
+            TICK_LENGTH_PX + TICK_LABEL_GAP_PX + FONT_TICK_PX + GAP_PX + FONT_LABEL_PX + GAP_PX;
+        let plot_h = (height - title_h - note_h - bottom_h).max(1.0);
         let (x_bounds, y_bounds) = self.data_bounds();
         let y = Axis::new(
+            self.y_scale,
             self.y_range,
             y_bounds,
             target_ticks(plot_h, TICK_SPACING_Y_PX),
         );
-        let y_labels = tick_labels(&y.ticks, y.step);
-        let widest = y_labels
+        let widest = y
+            .labels
             .iter()
             .map(|l| l.chars().count())
             .max()
@@ -336,251 +412,281 @@ impl Plot {
             + FONT_LABEL_PX
             + GAP_PX
             + text_width(widest, FONT_TICK_PX)
-            + TICK_LENGTH_PX
-            + TICK_LABEL_GAP_PX;
+            + TICK_LABEL_GAP_PX
+            + TICK_LENGTH_PX;
         // The last x tick label is centred on the right edge: leave room for its right half.
         let x_axis = |plot_w: f64| {
             let target = target_ticks(plot_w, TICK_SPACING_X_PX);
-            Axis::new(self.x_range, x_bounds, target)
+            Axis::new(self.x_scale, self.x_range, x_bounds, target)
         };
         let trial = x_axis((width - left - MARGIN_RIGHT_PX).max(1.0));
-        let last_label = tick_labels(&trial.ticks, trial.step)
-            .pop()
-            .unwrap_or_default();
-        let right = MARGIN_RIGHT_PX
-            .max(0.5 * text_width(last_label.chars().count(), FONT_TICK_PX) + TICK_LABEL_GAP_PX);
-        let plot_w = (width - left - right).max(1.0);
-        let x = x_axis(plot_w);
-        let frame = Frame {
-            left,
-            top: MARGIN_TOP_PX,
-            width: plot_w,
-            height: plot_h,
-            x,
-            y,
-        };
+        let last = trial.labels.last().map_or(0, |l| l.chars().count());
+        let right = MARGIN_RIGHT_PX.max(0.5 * text_width(last, FONT_TICK_PX) + TICK_LABEL_GAP_PX);
+        let x = x_axis((width - left - right).max(1.0));
 
         let mut svg = String::new();
-        // Writing into a String cannot fail.
-        let _ = self.write_document(&mut svg, width, height, &frame, &y_labels);
-        svg
+        {
+            let size = (width.round() as u32, height.round() as u32);
+            let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+            self.draw(&root, x, y, [title_h, note_h, bottom_h, left, right])
+                .map_err(|e| Error::Run(format!("plot \"{}\": {e}", self.title)))?;
+        }
+        Ok(svg)
     }
 
-    fn write_document(
+    /// Draws the plot on `root`; `margins` = title, note, bottom, left, right heights/widths.
+    fn draw(
         &self,
-        s: &mut String,
-        width: f64,
-        height: f64,
-        f: &Frame,
-        y_labels: &[String],
-    ) -> fmt::Result {
-        writeln!(
-            s,
-            r#"<?xml version="1.0" encoding="UTF-8" standalone="no"?>"#
-        )?;
-        writeln!(
-            s,
-            r#"<svg xmlns="http://www.w3.org/2000/svg" version="1.1" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="{FONT_TICK_PX}" fill="{TEXT_COLOUR}">"#,
-            w = Px(width),
-            h = Px(height),
-        )?;
-        writeln!(s, "<title>{}</title>", escape(&self.title))?;
-        writeln!(
-            s,
-            r#"<defs><clipPath id="plot-area"><rect x="{}" y="{}" width="{}" height="{}"/></clipPath><clipPath id="marker-area"><rect x="{}" y="{}" width="{}" height="{}"/></clipPath></defs>"#,
-            Px(f.left),
-            Px(f.top),
-            Px(f.width),
-            Px(f.height),
-            Px(f.left - MARKER_CLIP_PAD_PX),
-            Px(f.top - MARKER_CLIP_PAD_PX),
-            Px(f.width + 2.0 * MARKER_CLIP_PAD_PX),
-            Px(f.height + 2.0 * MARKER_CLIP_PAD_PX),
-        )?;
-        writeln!(
-            s,
-            r#"<rect x="0" y="0" width="{}" height="{}" fill="{BACKGROUND_COLOUR}"/>"#,
-            Px(width),
-            Px(height)
-        )?;
-        self.write_axes(s, f, y_labels)?;
+        root: &DrawingArea<SVGBackend<'_>, Shift>,
+        x: Axis,
+        y: Axis,
+        margins: [f64; 5],
+    ) -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let [title_h, note_h, bottom_h, left, right] = margins.map(|m| m.round() as u32);
+        root.fill(&BACKGROUND_COLOUR)?;
+        let (width, _) = root.dim_in_pixel();
+        let centre = |y: u32| (width as i32 / 2, y as i32);
+        let title_font = font(FONT_TITLE_PX)
+            .style(FontStyle::Bold)
+            .color(&TEXT_COLOUR);
+        root.draw(&Text::new(
+            xml_text(&self.title),
+            centre(MARGIN_TOP_PX as u32),
+            title_font.pos(Pos::new(HPos::Center, VPos::Top)),
+        ))?;
+        if let Some(note) = &self.note {
+            root.draw(&Text::new(
+                xml_text(note),
+                centre(title_h),
+                font(FONT_NOTE_PX)
+                    .color(&TEXT_COLOUR)
+                    .pos(Pos::new(HPos::Center, VPos::Top)),
+            ))?;
+        }
+        let (x_labels, y_labels) = (x.clone(), y.clone());
+        let mut chart = ChartBuilder::on(root)
+            .margin_top(title_h + note_h)
+            .margin_right(right)
+            .x_label_area_size(bottom_h)
+            .y_label_area_size(left)
+            .build_cartesian_2d(x.clone(), y.clone())?;
+        chart
+            .configure_mesh()
+            .x_desc(xml_text(&self.x_label))
+            .y_desc(xml_text(&self.y_label))
+            .x_label_formatter(&|v| x_labels.label(*v))
+            .y_label_formatter(&|v| y_labels.label(*v))
+            .label_style(font(FONT_TICK_PX).color(&TEXT_COLOUR))
+            .axis_desc_style(font(FONT_LABEL_PX).color(&TEXT_COLOUR))
+            .bold_line_style(GRID_COLOUR.stroke_width(1))
+            .light_line_style(BACKGROUND_COLOUR.mix(0.0))
+            .axis_style(AXIS_COLOUR.stroke_width(1))
+            .set_all_tick_mark_size(TICK_LENGTH_PX as u32)
+            .draw()?;
         // Histograms first, so they never hide a line or a point; colours follow series order.
         for bars_pass in [true, false] {
             for (i, series) in self.series.iter().enumerate() {
                 if matches!(series, PlotSeries::Bars { .. }) == bars_pass {
-                    write_series(s, f, i, series)?;
+                    self.draw_series(&mut chart, &x, &y, i, series)?;
                 }
             }
         }
-        writeln!(
-            s,
-            r#"<rect x="{}" y="{}" width="{}" height="{}" fill="none" stroke="{AXIS_COLOUR}" stroke-width="1" shape-rendering="crispEdges"/>"#,
-            Px(f.left),
-            Px(f.top),
-            Px(f.width),
-            Px(f.height)
-        )?;
+        chart.plotting_area().draw(&Rectangle::new(
+            [(x.lo, y.lo), (x.hi, y.hi)],
+            AXIS_COLOUR.stroke_width(1),
+        ))?;
         if self.series.len() > 1 {
-            self.write_legend(s, f)?;
+            for (i, series) in self.series.iter().enumerate() {
+                Self::add_legend(&mut chart, i, series)?;
+            }
+            let position = match self.legend_corner {
+                Corner::TopRight => SeriesLabelPosition::UpperRight,
+                Corner::TopLeft => SeriesLabelPosition::UpperLeft,
+                Corner::BottomRight => SeriesLabelPosition::LowerRight,
+                Corner::BottomLeft => SeriesLabelPosition::LowerLeft,
+            };
+            chart
+                .configure_series_labels()
+                .position(position)
+                .margin(GAP_PX as u32)
+                .legend_area_size(LEGEND_SWATCH_PX + 6)
+                .label_font(font(FONT_TICK_PX).color(&TEXT_COLOUR))
+                .background_style(BACKGROUND_COLOUR.mix(LEGEND_FILL_OPACITY))
+                .border_style(LEGEND_BORDER_COLOUR)
+                .draw()?;
         }
-        writeln!(s, "</svg>")
+        root.present()?;
+        Ok(())
     }
 
-    fn write_axes(&self, s: &mut String, f: &Frame, y_labels: &[String]) -> fmt::Result {
-        let (bottom, right) = (f.top + f.height, f.left + f.width);
-        writeln!(
-            s,
-            r#"<g class="grid" stroke="{GRID_COLOUR}" stroke-width="1" shape-rendering="crispEdges">"#
-        )?;
-        for px in f.x.ticks.iter().map(|&t| f.px_x(t)) {
-            write_line(s, (px, f.top), (px, bottom))?;
-        }
-        for py in f.y.ticks.iter().map(|&t| f.px_y(t)) {
-            write_line(s, (f.left, py), (right, py))?;
-        }
-        writeln!(s, "</g>")?;
-
-        writeln!(
-            s,
-            r#"<g class="ticks" stroke="{AXIS_COLOUR}" stroke-width="1">"#
-        )?;
-        for px in f.x.ticks.iter().map(|&t| f.px_x(t)) {
-            write_line(s, (px, bottom), (px, bottom + TICK_LENGTH_PX))?;
-        }
-        for py in f.y.ticks.iter().map(|&t| f.px_y(t)) {
-            write_line(s, (f.left, py), (f.left - TICK_LENGTH_PX, py))?;
-        }
-        writeln!(s, "</g>")?;
-
-        writeln!(s, r#"<g class="tick-labels">"#)?;
-        let label_y = bottom + TICK_LENGTH_PX + TICK_LABEL_GAP_PX + FONT_TICK_PX;
-        for (&t, label) in f.x.ticks.iter().zip(tick_labels(&f.x.ticks, f.x.step)) {
-            write_text(s, (f.px_x(t), label_y), r#"text-anchor="middle""#, &label)?;
-        }
-        let label_x = f.left - TICK_LENGTH_PX - TICK_LABEL_GAP_PX;
-        for (&t, label) in f.y.ticks.iter().zip(y_labels) {
-            let at = (label_x, f.px_y(t) + BASELINE_TO_MIDDLE_EM * FONT_TICK_PX);
-            write_text(s, at, r#"text-anchor="end""#, label)?;
-        }
-        writeln!(s, "</g>")?;
-
-        let centre = (f.left + 0.5 * f.width, f.top + 0.5 * f.height);
-        let title_attrs = format!(
-            r#"class="title" text-anchor="middle" font-size="{FONT_TITLE_PX}" font-weight="bold""#
-        );
-        write_text(s, (centre.0, TITLE_BASELINE_PX), &title_attrs, &self.title)?;
-        let label_attrs = format!(r#"text-anchor="middle" font-size="{FONT_LABEL_PX}""#);
-        let x_label_at = (centre.0, label_y + GAP_PX + FONT_LABEL_PX);
-        write_text(
-            s,
-            x_label_at,
-            &format!(r#"class="x-label" {label_attrs}"#),
-            &self.x_label,
-        )?;
-        let (x, y) = (Px(GAP_PX + FONT_LABEL_PX), Px(centre.1));
-        let rotated = format!(r#"class="y-label" transform="rotate(-90 {x} {y})" {label_attrs}"#);
-        write_text(
-            s,
-            (GAP_PX + FONT_LABEL_PX, centre.1),
-            &rotated,
-            &self.y_label,
-        )
-    }
-
-    fn write_legend(&self, s: &mut String, f: &Frame) -> fmt::Result {
-        let widest = self
-            .series
-            .iter()
-            .map(|x| x.name().chars().count())
-            .max()
-            .unwrap_or(0);
-        let box_w = 3.0 * LEGEND_PAD_PX + LEGEND_SWATCH_PX + text_width(widest, FONT_TICK_PX);
-        let box_h = 2.0 * LEGEND_PAD_PX + LEGEND_ROW_PX * self.series.len() as f64;
-        let inset = GAP_PX;
-        let x0 = match self.legend_corner {
-            Corner::TopLeft | Corner::BottomLeft => f.left + inset,
-            Corner::TopRight | Corner::BottomRight => f.left + f.width - inset - box_w,
+    /// Draws series `i` in the colour (and, past the palette, the dashes) of its place.
+    fn draw_series<'a, 'b: 'a>(
+        &self,
+        chart: &mut Chart<'a, 'b>,
+        x: &Axis,
+        y: &Axis,
+        i: usize,
+        series: &PlotSeries,
+    ) -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let colour = PALETTE[i % PALETTE.len()];
+        let dashed = (i / PALETTE.len()) % 2 == 1;
+        let line = colour.stroke_width(LINE_WIDTH_PX);
+        let dot = colour.filled();
+        // Data in axis units, with the points a line cannot show (not finite, outside the
+        // window) as None.
+        let place = |&(px, py): &(f64, f64)| {
+            let (ax, ay) = (self.x_scale.to_axis(px), self.y_scale.to_axis(py));
+            (x.holds(ax) && y.holds(ay)).then_some((ax, ay))
         };
-        let y0 = match self.legend_corner {
-            Corner::TopLeft | Corner::TopRight => f.top + inset,
-            Corner::BottomLeft | Corner::BottomRight => f.top + f.height - inset - box_h,
-        };
-        writeln!(s, r#"<g class="legend">"#)?;
-        writeln!(
-            s,
-            r#"<rect x="{}" y="{}" width="{}" height="{}" fill="{BACKGROUND_COLOUR}" fill-opacity="{LEGEND_FILL_OPACITY}" stroke="{LEGEND_BORDER_COLOUR}" stroke-width="1"/>"#,
-            Px(x0),
-            Px(y0),
-            Px(box_w),
-            Px(box_h)
-        )?;
-        for (i, series) in self.series.iter().enumerate() {
-            let style = Style::of(i);
-            let row_mid = y0 + LEGEND_PAD_PX + LEGEND_ROW_PX * (i as f64 + 0.5);
-            let sx = x0 + LEGEND_PAD_PX;
-            let sx_mid = sx + 0.5 * LEGEND_SWATCH_PX;
-            match series {
-                PlotSeries::Line { markers, .. } => {
-                    writeln!(
-                        s,
-                        r#"<line x1="{x1}" y1="{y}" x2="{x2}" y2="{y}" stroke="{c}" stroke-width="{LINE_WIDTH_PX}"{dash}/>"#,
-                        x1 = Px(sx),
-                        x2 = Px(sx + LEGEND_SWATCH_PX),
-                        y = Px(row_mid),
-                        c = style.colour,
-                        dash = style.dash_attr()
-                    )?;
+        match series {
+            PlotSeries::Line {
+                points, markers, ..
+            } => {
+                let placed: Vec<Option<(f64, f64)>> = points.iter().map(place).collect();
+                for run in placed.split(|p| p.is_none()) {
+                    let run: Vec<(f64, f64)> = run.iter().flatten().copied().collect();
+                    match run.len() {
+                        0 => {}
+                        // A lone point: its marker, or a dot the line's width.
+                        1 if *markers => {}
+                        1 => {
+                            chart.draw_series([Circle::new(run[0], LINE_WIDTH_PX as i32, dot)])?;
+                        }
+                        _ if dashed => {
+                            chart.draw_series(DashedLineSeries::new(
+                                run.clone(),
+                                DASH_PX.0,
+                                DASH_PX.1,
+                                line,
+                            ))?;
+                        }
+                        _ => {
+                            chart.draw_series([PathElement::new(run.clone(), line)])?;
+                        }
+                    }
                     if *markers {
-                        write_marker(s, sx_mid, row_mid, style.colour)?;
+                        chart.draw_series(
+                            run.iter().map(|&p| Circle::new(p, MARKER_RADIUS_PX, dot)),
+                        )?;
                     }
                 }
-                PlotSeries::Scatter { .. } => write_marker(s, sx_mid, row_mid, style.colour)?,
-                PlotSeries::Bars { .. } => {
-                    writeln!(
-                        s,
-                        r#"<rect x="{}" y="{}" width="{}" height="{}" fill="{c}" fill-opacity="{BAR_FILL_OPACITY}" stroke="{c}" stroke-width="1"/>"#,
-                        Px(sx_mid - 0.5 * LEGEND_BAR_SWATCH_PX.0),
-                        Px(row_mid - 0.5 * LEGEND_BAR_SWATCH_PX.1),
-                        Px(LEGEND_BAR_SWATCH_PX.0),
-                        Px(LEGEND_BAR_SWATCH_PX.1),
-                        c = style.colour
-                    )?;
-                }
             }
-            let text_x = sx + LEGEND_SWATCH_PX + LEGEND_PAD_PX;
-            let text_y = row_mid + BASELINE_TO_MIDDLE_EM * FONT_TICK_PX;
-            write_text(s, (text_x, text_y), "", series.name())?;
+            PlotSeries::Scatter { points, .. } => {
+                let placed = points.iter().filter_map(place);
+                chart.draw_series(placed.map(|p| Circle::new(p, MARKER_RADIUS_PX, dot)))?;
+            }
+            PlotSeries::Bars { edges, heights, .. } => {
+                let fill = colour.mix(BAR_FILL_OPACITY).filled();
+                let base = match self.y_scale {
+                    Scale::Linear => 0.0f64.clamp(y.lo, y.hi),
+                    Scale::Log => y.lo,
+                };
+                let mut rects = Vec::new();
+                for (e, &h) in edges.windows(2).zip(heights) {
+                    let (a, b) = (self.x_scale.to_axis(e[0]), self.x_scale.to_axis(e[1]));
+                    let top = self.y_scale.to_axis(h);
+                    if a.is_nan()
+                        || b.is_nan()
+                        || !top.is_finite()
+                        || !(a.is_finite() || b.is_finite())
+                    {
+                        continue;
+                    }
+                    let (a, b) = (a.min(b).max(x.lo), a.max(b).min(x.hi));
+                    let top = top.clamp(y.lo, y.hi);
+                    if a < b && top != base {
+                        rects.push([(a, base), (b, top)]);
+                    }
+                }
+                chart.draw_series(rects.iter().map(|&r| Rectangle::new(r, fill)))?;
+                chart.draw_series(
+                    rects
+                        .iter()
+                        .map(|&r| Rectangle::new(r, colour.stroke_width(1))),
+                )?;
+            }
         }
-        writeln!(s, "</g>")
+        Ok(())
     }
 
-    /// The finite data extent on each axis. With a fixed x range, only data inside it counts
-    /// towards the y extent.
+    /// Registers the legend entry of series `i`, on an empty series of its own (a line drawn
+    /// in runs has several parts), so the legend lists the series in their order.
+    fn add_legend<'a, 'b: 'a>(
+        chart: &mut Chart<'a, 'b>,
+        i: usize,
+        series: &PlotSeries,
+    ) -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let colour = PALETTE[i % PALETTE.len()];
+        let line = colour.stroke_width(LINE_WIDTH_PX);
+        let dot = colour.filled();
+        let bar_fill = colour.mix(BAR_FILL_OPACITY).filled();
+        let anno = chart.draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?;
+        anno.label(xml_text(series.name()));
+        let half = LEGEND_SWATCH_PX / 2;
+        let swatch = move |(px, py): (i32, i32)| {
+            EmptyElement::at((px + half, py)) + PathElement::new(vec![(-half, 0), (half, 0)], line)
+        };
+        match series {
+            PlotSeries::Line { markers: false, .. } => {
+                anno.legend(swatch);
+            }
+            PlotSeries::Line { markers: true, .. } => {
+                anno.legend(move |p| swatch(p) + Circle::new((0, 0), MARKER_RADIUS_PX, dot));
+            }
+            PlotSeries::Scatter { .. } => {
+                anno.legend(move |(px, py)| {
+                    EmptyElement::at((px + half, py)) + Circle::new((0, 0), MARKER_RADIUS_PX, dot)
+                });
+            }
+            PlotSeries::Bars { .. } => {
+                let corners = [(-7, -4), (7, 5)];
+                anno.legend(move |(px, py)| {
+                    EmptyElement::at((px + half, py))
+                        + Rectangle::new(corners, bar_fill)
+                        + Rectangle::new(corners, colour.stroke_width(1))
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The finite data extent on each axis, in axis units (log10 for a logarithmic axis).
+    /// With a fixed x range, only data inside it counts towards the y extent.
     fn data_bounds(&self) -> (Bounds, Bounds) {
         let mut xb = Bounds::default();
         let mut yb = Bounds::default();
+        let (xs, ys) = (self.x_scale, self.y_scale);
         let x_window = self
             .x_range
+            .map(|(a, b)| (xs.to_axis(a), xs.to_axis(b)))
             .filter(|(a, b)| a.is_finite() && b.is_finite())
             .map(|(a, b)| (a.min(b), a.max(b)));
         let in_x = |lo: f64, hi: f64| x_window.is_none_or(|(a, b)| hi >= a && lo <= b);
         for series in &self.series {
             match series {
                 PlotSeries::Line { points, .. } | PlotSeries::Scatter { points, .. } => {
-                    for &(px, py) in points.iter().filter(|p| p.0.is_finite() && p.1.is_finite()) {
-                        xb.include(px);
-                        if in_x(px, px) {
-                            yb.include(py);
+                    for &(px, py) in points {
+                        let (ax, ay) = (xs.to_axis(px), ys.to_axis(py));
+                        if ax.is_finite() && ay.is_finite() {
+                            xb.include(ax);
+                            if in_x(ax, ax) {
+                                yb.include(ay);
+                            }
                         }
                     }
                 }
                 PlotSeries::Bars { edges, heights, .. } => {
                     for (e, &h) in edges.windows(2).zip(heights) {
-                        if e[0].is_finite() && e[1].is_finite() && h.is_finite() {
-                            xb.include(e[0]);
-                            xb.include(e[1]);
-                            if in_x(e[0].min(e[1]), e[0].max(e[1])) {
-                                yb.include(h);
+                        let (a, b) = (xs.to_axis(e[0]), xs.to_axis(e[1]));
+                        let ah = ys.to_axis(h);
+                        if a.is_nan() || b.is_nan() || !ah.is_finite() {
+                            continue;
+                        }
+                        xb.include(a);
+                        xb.include(b);
+                        if in_x(a.min(b), a.max(b)) {
+                            yb.include(ah);
+                            if ys == Scale::Linear {
                                 yb.include(0.0);
                             }
                         }
@@ -592,6 +698,13 @@ impl Plot {
     }
 }
 
+/// The chart this module draws on.
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<Axis, Axis>>;
+
+/// A sans-serif font of `px` pixels as plotters' SVG backend writes it.
+fn font(px: f64) -> FontDesc<'static> {
+    ("sans-serif", px * PLOTTERS_FONT_FACTOR).into_font()
+}
 /// Turns histogram counts into a probability density (area 1), so histograms with different
 /// numbers of samples can be overlaid: `density[i] = counts[i] / (total · width[i])`. A bin
 /// with a non-positive or non-finite width, or any bin when the total is 0, gets 0.
@@ -728,40 +841,146 @@ pub fn escape(text: &str) -> String {
     out
 }
 
-/// One axis in data units: its range, tick step and ticks.
+/// `text` without the characters XML 1.0 does not allow (plotters escapes the rest).
+fn xml_text(text: &str) -> String {
+    text.chars()
+        .filter(|&c| {
+            matches!(c, '\t' | '\n' | '\r')
+                || !((c as u32) < 0x20 || c == '\u{FFFE}' || c == '\u{FFFF}')
+        })
+        .collect()
+}
+
+/// One axis in axis units (log10 of the value on a logarithmic axis): its range, tick step,
+/// ticks and their labels. plotters maps through it ([`Ranged`]) and draws its ticks.
 #[derive(Debug, Clone, PartialEq)]
 struct Axis {
     lo: f64,
     hi: f64,
     step: f64,
     ticks: Vec<f64>,
+    labels: Vec<String>,
 }
 
 impl Axis {
-    /// A fixed range is kept as given (ends swapped if reversed, widened if equal or not
-    /// finite); otherwise the data extent is widened to the nearest ticks. No data gives 0..1.
-    fn new(fixed: Option<(f64, f64)>, data: Bounds, target: usize) -> Axis {
-        let fixed = fixed.filter(|(a, b)| a.is_finite() && b.is_finite());
+    /// A fixed range (in data units) is kept as given (ends swapped if reversed, widened if
+    /// equal; ignored if not finite or, on a logarithmic axis, not positive); otherwise the
+    /// data extent (in axis units) is widened to the nearest ticks, or whole decades on a
+    /// logarithmic axis. No data gives 0..1 (1..10 on a logarithmic axis).
+    fn new(scale: Scale, fixed: Option<(f64, f64)>, data: Bounds, target: usize) -> Axis {
+        let fixed = fixed
+            .map(|(a, b)| (scale.to_axis(a), scale.to_axis(b)))
+            .filter(|(a, b)| a.is_finite() && b.is_finite());
         let (lo, hi) = match (fixed, data.range()) {
             (Some((a, b)), _) => widen(a.min(b), a.max(b)),
             (None, Some((a, b))) => widen(a, b),
             (None, None) => (0.0, 1.0),
         };
-        let step = nice_step(hi - lo, target);
-        let (lo, hi) = if fixed.is_some() {
-            (lo, hi)
-        } else {
-            (
-                (lo / step + TICK_EPS).floor() * step,
-                (hi / step - TICK_EPS).ceil() * step,
-            )
-        };
-        Axis {
-            lo,
-            hi,
-            step,
-            ticks: ticks(lo, hi, step),
+        match scale {
+            Scale::Linear => {
+                let step = nice_step(hi - lo, target);
+                let (lo, hi) = if fixed.is_some() {
+                    (lo, hi)
+                } else {
+                    (
+                        (lo / step + TICK_EPS).floor() * step,
+                        (hi / step - TICK_EPS).ceil() * step,
+                    )
+                };
+                let ticks = ticks(lo, hi, step);
+                let labels = tick_labels(&ticks, step);
+                Axis {
+                    lo,
+                    hi,
+                    step,
+                    ticks,
+                    labels,
+                }
+            }
+            Scale::Log => {
+                let (lo, hi) = if fixed.is_some() {
+                    (lo, hi)
+                } else {
+                    (
+                        (lo + TICK_EPS).floor(),
+                        (hi - TICK_EPS).ceil().max(lo.floor() + 1.0),
+                    )
+                };
+                let step = nice_step(hi - lo, target).max(1.0).round();
+                let mut ticks = ticks(lo, hi, step);
+                if hi - lo <= LOG_FINE_TICK_DECADES + TICK_EPS {
+                    let decades = (lo.floor() as i64)..=(hi.ceil() as i64);
+                    ticks = decades
+                        .flat_map(|k| [1.0, 2.0, 5.0].map(|m| k as f64 + f64::log10(m)))
+                        .filter(|t| *t >= lo - TICK_EPS && *t <= hi + TICK_EPS)
+                        .collect();
+                }
+                let labels = ticks.iter().map(|&t| log_tick_label(t)).collect();
+                Axis {
+                    lo,
+                    hi,
+                    step,
+                    ticks,
+                    labels,
+                }
+            }
         }
+    }
+
+    /// Whether `v` (axis units) lies on the axis.
+    fn holds(&self, v: f64) -> bool {
+        v.is_finite() && v >= self.lo - TICK_EPS * self.step && v <= self.hi + TICK_EPS * self.step
+    }
+
+    /// The label of the tick nearest to `v`.
+    fn label(&self, v: f64) -> String {
+        self.ticks
+            .iter()
+            .zip(&self.labels)
+            .min_by(|a, b| (a.0 - v).abs().total_cmp(&(b.0 - v).abs()))
+            .map(|(_, l)| l.clone())
+            .unwrap_or_default()
+    }
+}
+
+impl Ranged for Axis {
+    type FormatOption = DefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, v: &f64, limit: (i32, i32)) -> i32 {
+        let t = (v - self.lo) / (self.hi - self.lo);
+        let px = f64::from(limit.0) + t * f64::from(limit.1 - limit.0);
+        // NaN becomes 0 under `as`; far-off values are clamped.
+        px.clamp(-COORD_LIMIT_PX, COORD_LIMIT_PX).round() as i32
+    }
+
+    fn key_points<Hint: KeyPointHint>(&self, hint: Hint) -> Vec<f64> {
+        // Grid lines and labels at the ticks only; no light grid.
+        if hint.weight().allow_light_points() {
+            Vec::new()
+        } else {
+            self.ticks.clone()
+        }
+    }
+
+    fn range(&self) -> Range<f64> {
+        self.lo..self.hi
+    }
+}
+
+/// The label of a logarithmic axis's tick at log10 value `t`: the value in fixed notation
+/// (`0.01`, `2`, `500`) between 10⁻⁴ and 10⁵, else `m×10ⁿ` (`10ⁿ` for a whole decade).
+fn log_tick_label(t: f64) -> String {
+    let k = (t + TICK_EPS).floor() as i32;
+    let mantissa = (10f64.powf(t - f64::from(k)) * 1e6).round() / 1e6;
+    let v = mantissa * 10f64.powi(k);
+    if (-MAX_FIXED_DECIMALS..5).contains(&k) {
+        let decimals = (-k).max(0) as usize;
+        fixed(v, decimals)
+    } else if (mantissa - 1.0).abs() < 1e-6 {
+        format!("10{}", superscript(k))
+    } else {
+        format!("{}×10{}", fixed(mantissa, 0), superscript(k))
     }
 }
 
@@ -814,310 +1033,30 @@ impl Bounds {
         self.range
     }
 }
-
-/// The plot area in px and the axes that map data into it.
-struct Frame {
-    left: f64,
-    top: f64,
-    width: f64,
-    height: f64,
-    x: Axis,
-    y: Axis,
-}
-
-impl Frame {
-    fn px_x(&self, v: f64) -> f64 {
-        self.left + (v - self.x.lo) / (self.x.hi - self.x.lo) * self.width
-    }
-
-    fn px_y(&self, v: f64) -> f64 {
-        self.top + self.height - (v - self.y.lo) / (self.y.hi - self.y.lo) * self.height
-    }
-}
-
-/// Colour and dash of series `i`.
-struct Style {
-    colour: &'static str,
-    dash: &'static str,
-}
-
-impl Style {
-    fn of(i: usize) -> Style {
-        Style {
-            colour: PALETTE[i % PALETTE.len()],
-            dash: DASHES[(i / PALETTE.len()) % DASHES.len()],
-        }
-    }
-
-    fn dash_attr(&self) -> String {
-        if self.dash.is_empty() {
-            String::new()
-        } else {
-            format!(r#" stroke-dasharray="{}""#, self.dash)
-        }
-    }
-}
-
-fn write_series(s: &mut String, f: &Frame, i: usize, series: &PlotSeries) -> fmt::Result {
-    let style = Style::of(i);
-    let finite = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite();
-    match series {
-        PlotSeries::Line {
-            points, markers, ..
-        } => {
-            // One path, a new sub-path after each non-finite point; a lone point gets a dot.
-            let mut d = String::new();
-            let mut dots = Vec::new();
-            for run in points.split(|p| !(p.0.is_finite() && p.1.is_finite())) {
-                match run {
-                    [] => {}
-                    [p] => dots.push(*p),
-                    [first, rest @ ..] => {
-                        let _ = write!(d, "M{} {}", Px(f.px_x(first.0)), Px(f.px_y(first.1)));
-                        for p in rest {
-                            let _ = write!(d, " L{} {}", Px(f.px_x(p.0)), Px(f.px_y(p.1)));
-                        }
-                        d.push(' ');
-                    }
-                }
-            }
-            if !d.is_empty() {
-                writeln!(
-                    s,
-                    r#"<path class="series line" clip-path="url(#plot-area)" d="{}" fill="none" stroke="{}" stroke-width="{LINE_WIDTH_PX}" stroke-linejoin="round" stroke-linecap="round"{}/>"#,
-                    d.trim_end(),
-                    style.colour,
-                    style.dash_attr()
-                )?;
-            }
-            writeln!(
-                s,
-                r#"<g class="series markers" clip-path="url(#marker-area)">"#
-            )?;
-            if *markers {
-                for p in points.iter().filter(finite) {
-                    write_marker(s, f.px_x(p.0), f.px_y(p.1), style.colour)?;
-                }
-            } else {
-                for p in &dots {
-                    writeln!(
-                        s,
-                        r#"<circle cx="{}" cy="{}" r="{LINE_WIDTH_PX}" fill="{}"/>"#,
-                        Px(f.px_x(p.0)),
-                        Px(f.px_y(p.1)),
-                        style.colour
-                    )?;
-                }
-            }
-            writeln!(s, "</g>")?;
-        }
-        PlotSeries::Scatter { points, .. } => {
-            writeln!(
-                s,
-                r#"<g class="series scatter" clip-path="url(#marker-area)">"#
-            )?;
-            for p in points.iter().filter(finite) {
-                write_marker(s, f.px_x(p.0), f.px_y(p.1), style.colour)?;
-            }
-            writeln!(s, "</g>")?;
-        }
-        PlotSeries::Bars { edges, heights, .. } => {
-            writeln!(
-                s,
-                r#"<g class="series bars" clip-path="url(#plot-area)" fill="{c}" fill-opacity="{BAR_FILL_OPACITY}" stroke="{c}" stroke-width="1">"#,
-                c = style.colour
-            )?;
-            let base = f.px_y(0.0);
-            for (e, &h) in edges.windows(2).zip(heights) {
-                if !(e[0].is_finite() && e[1].is_finite() && h.is_finite()) {
-                    continue;
-                }
-                let (x0, x1) = (f.px_x(e[0]), f.px_x(e[1]));
-                let top = f.px_y(h);
-                writeln!(
-                    s,
-                    r#"<rect class="bar" x="{}" y="{}" width="{}" height="{}"/>"#,
-                    Px(x0.min(x1)),
-                    Px(top.min(base)),
-                    Px((x1 - x0).abs()),
-                    Px((base - top).abs())
-                )?;
-            }
-            writeln!(s, "</g>")?;
-        }
-    }
-    Ok(())
-}
-
-/// A `<line>` from `a` to `b` (px), styled by its group.
-fn write_line(s: &mut String, a: (f64, f64), b: (f64, f64)) -> fmt::Result {
-    writeln!(
-        s,
-        r#"<line x1="{}" y1="{}" x2="{}" y2="{}"/>"#,
-        Px(a.0),
-        Px(a.1),
-        Px(b.0),
-        Px(b.1)
-    )
-}
-
-/// A `<text>` at `at` (px) with extra attributes `attrs` (already valid XML) and escaped `text`.
-fn write_text(s: &mut String, at: (f64, f64), attrs: &str, text: &str) -> fmt::Result {
-    let sep = if attrs.is_empty() { "" } else { " " };
-    writeln!(
-        s,
-        r#"<text x="{}" y="{}"{sep}{attrs}>{}</text>"#,
-        Px(at.0),
-        Px(at.1),
-        escape(text)
-    )
-}
-
-fn write_marker(s: &mut String, x: f64, y: f64, colour: &str) -> fmt::Result {
-    writeln!(
-        s,
-        r#"<circle cx="{}" cy="{}" r="{MARKER_RADIUS_PX}" fill="{colour}" stroke="{BACKGROUND_COLOUR}" stroke-width="0.8"/>"#,
-        Px(x),
-        Px(y)
-    )
-}
-
-/// A pixel coordinate: at most two decimals, no trailing zeros, clamped to ±[`COORD_LIMIT_PX`],
-/// and 0 if not finite, so no `NaN` or `inf` ever reaches the SVG.
-struct Px(f64);
-
-impl fmt::Display for Px {
-    fn fmt(&self, out: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let v = if self.0.is_finite() {
-            self.0.clamp(-COORD_LIMIT_PX, COORD_LIMIT_PX)
-        } else {
-            0.0
-        };
-        let s = format!("{v:.2}");
-        let s = s.trim_end_matches('0').trim_end_matches('.');
-        out.write_str(if s == "-0" { "0" } else { s })
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// A small XML well-formedness check: one root element, balanced and properly nested tags,
-    /// double-quoted unique attributes, no raw `<` or bad `&` in text or attribute values.
-    /// Returns the element names in document order.
-    fn check_well_formed(doc: &str) -> std::result::Result<Vec<String>, String> {
-        let mut rest = doc;
-        if let Some(after) = rest.strip_prefix("<?xml") {
-            let end = after.find("?>").ok_or("unterminated XML declaration")?;
-            rest = &after[end + 2..];
-        }
-        let mut stack: Vec<String> = Vec::new();
-        let mut names = Vec::new();
-        let mut roots = 0;
-        while !rest.is_empty() {
-            let lt = rest.find('<').unwrap_or(rest.len());
-            let text = &rest[..lt];
-            check_text(text)?;
-            if stack.is_empty() && !text.trim().is_empty() {
-                return Err(format!("text outside the root: {text:?}"));
-            }
-            rest = &rest[lt..];
-            if rest.is_empty() {
-                break;
-            }
-            let gt = rest.find('>').ok_or("unterminated tag")?;
-            let tag = &rest[1..gt];
-            rest = &rest[gt + 1..];
-            if let Some(name) = tag.strip_prefix('/') {
-                let open = stack
-                    .pop()
-                    .ok_or(format!("close </{name}> with nothing open"))?;
-                if open != name.trim() {
-                    return Err(format!("<{open}> closed by </{name}>"));
-                }
-                continue;
-            }
-            let self_closing = tag.ends_with('/');
-            let body = tag.strip_suffix('/').unwrap_or(tag);
-            let name_end = body.find(char::is_whitespace).unwrap_or(body.len());
-            let name = &body[..name_end];
-            if name.is_empty()
-                || !name
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || "-_:".contains(c))
-            {
-                return Err(format!("bad element name {name:?}"));
-            }
-            check_attributes(&body[name_end..])?;
-            if stack.is_empty() {
-                roots += 1;
-            }
-            names.push(name.to_string());
-            if !self_closing {
-                stack.push(name.to_string());
-            }
-        }
-        match (stack.last(), roots) {
-            (Some(open), _) => Err(format!("<{open}> never closed")),
-            (None, 1) => Ok(names),
-            (None, n) => Err(format!("{n} root elements")),
-        }
-    }
-
-    fn check_text(text: &str) -> std::result::Result<(), String> {
-        if text.contains('<') {
-            return Err(format!("raw '<' in {text:?}"));
-        }
-        for (i, _) in text.match_indices('&') {
-            let entity = &text[i..];
-            if !["&amp;", "&lt;", "&gt;", "&quot;", "&apos;"]
-                .iter()
-                .any(|e| entity.starts_with(e))
-            {
-                return Err(format!("bad entity in {text:?}"));
-            }
-        }
-        Ok(())
-    }
-
-    fn check_attributes(mut attrs: &str) -> std::result::Result<(), String> {
-        let mut seen = Vec::new();
-        loop {
-            attrs = attrs.trim_start();
-            if attrs.is_empty() {
-                return Ok(());
-            }
-            let eq = attrs
-                .find('=')
-                .ok_or(format!("attribute without value: {attrs:?}"))?;
-            let name = &attrs[..eq];
-            if name.is_empty()
-                || !name
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || "-_:".contains(c))
-            {
-                return Err(format!("bad attribute name {name:?}"));
-            }
-            if seen.contains(&name) {
-                return Err(format!("duplicate attribute {name}"));
-            }
-            seen.push(name);
-            let value = attrs[eq + 1..]
-                .strip_prefix('"')
-                .ok_or(format!("unquoted {name}"))?;
-            let close = value.find('"').ok_or(format!("unterminated {name}"))?;
-            check_text(&value[..close])?;
-            let after = &value[close + 1..];
-            if !(after.is_empty() || after.starts_with(char::is_whitespace)) {
-                return Err(format!("no space after {name}"));
-            }
-            attrs = after;
-        }
+    /// The document parsed as XML (a panic names the error), its `<text>` contents trimmed.
+    fn texts(svg: &str) -> Vec<String> {
+        let doc = roxmltree::Document::parse(svg).unwrap_or_else(|e| panic!("not XML: {e}"));
+        doc.descendants()
+            .filter(|n| n.has_tag_name("text"))
+            .map(|n| n.text().unwrap_or("").trim().to_string())
+            .collect()
     }
 
     fn count(doc: &str, needle: &str) -> usize {
         doc.matches(needle).count()
+    }
+
+    /// Polylines drawn in the series' width: the series' lines and their legend swatches
+    /// (axes and tick marks are polylines too, 1 px wide).
+    fn series_lines(doc: &str) -> usize {
+        let width = format!(r#"stroke-width="{LINE_WIDTH_PX}""#);
+        doc.lines()
+            .filter(|l| l.starts_with("<polyline") && l.contains(&width))
+            .count()
     }
 
     fn assert_close(got: &[f64], want: &[f64]) {
@@ -1134,17 +1073,18 @@ mod tests {
         let mut b = Bounds::default();
         b.include(lo);
         b.include(hi);
-        Axis::new(None, b, 5)
+        Axis::new(Scale::Linear, None, b, 5)
     }
 
-    #[test]
-    fn checker_rejects_malformed_xml() {
-        assert!(check_well_formed("<a><b></a></b>").is_err());
-        assert!(check_well_formed("<a x=1/>").is_err());
-        assert!(check_well_formed("<a>x & y</a>").is_err());
-        assert!(check_well_formed("<a/><b/>").is_err());
-        assert!(check_well_formed("<a x=\"1\" x=\"2\"/>").is_err());
-        assert!(check_well_formed("<a>x &amp; y</a>").is_ok());
+    fn log_axis(lo: f64, hi: f64) -> Axis {
+        let mut b = Bounds::default();
+        b.include(lo.log10());
+        b.include(hi.log10());
+        Axis::new(Scale::Log, None, b, 5)
+    }
+
+    fn hex(c: RGBColor) -> String {
+        format!("#{:02X}{:02X}{:02X}", c.0, c.1, c.2)
     }
 
     #[test]
@@ -1167,10 +1107,10 @@ mod tests {
             ["0", "10", "20", "30", "40"]
         );
         // A fixed range keeps its ends and ticks only inside it.
-        let fixed = Axis::new(Some((0.0, 37.0)), Bounds::default(), 5);
+        let fixed = Axis::new(Scale::Linear, Some((0.0, 37.0)), Bounds::default(), 5);
         assert_eq!(fixed.ticks, [0.0, 10.0, 20.0, 30.0]);
         // The step nearest the target count wins: -1..10 in about 5 steps is 0, 2, …, 10.
-        let odd = Axis::new(Some((-1.0, 10.0)), Bounds::default(), 5);
+        let odd = Axis::new(Scale::Linear, Some((-1.0, 10.0)), Bounds::default(), 5);
         assert_eq!(odd.ticks, [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
     }
 
@@ -1207,7 +1147,7 @@ mod tests {
         );
         let zero = auto_axis(0.0, 0.0);
         assert!(zero.lo < 0.0 && zero.hi > 0.0, "{zero:?}");
-        let none = Axis::new(None, Bounds::default(), 5);
+        let none = Axis::new(Scale::Linear, None, Bounds::default(), 5);
         assert_eq!((none.lo, none.hi), (0.0, 1.0));
         let huge = auto_axis(-f64::MAX, f64::MAX);
         assert!(
@@ -1217,17 +1157,60 @@ mod tests {
     }
 
     #[test]
+    fn log_axes_run_over_whole_decades() {
+        let wide = log_axis(3.0, 2.0e4);
+        assert_eq!((wide.lo, wide.hi), (0.0, 5.0));
+        assert_eq!(wide.labels, ["1", "10", "100", "1000", "10000", "10⁵"]);
+        let narrow = log_axis(12.0, 800.0);
+        assert_eq!((narrow.lo, narrow.hi), (1.0, 3.0));
+        assert_eq!(
+            narrow.labels,
+            ["10", "20", "50", "100", "200", "500", "1000"]
+        );
+        let tiny = log_axis(2e-7, 3e-6);
+        assert_eq!(tiny.labels[0], "10⁻⁷");
+        assert_eq!(tiny.labels[1], "2×10⁻⁷");
+        assert_eq!(log_tick_label(2.0f64.log10() - 2.0), "0.02");
+        // Values ≤ 0 have no place on the axis: they are left out, not drawn at an edge.
+        let svg = Plot::new("t", "diameter (µm)", "count")
+            .log_x()
+            .scatter(
+                "a",
+                vec![(0.0, 1.0), (-1.0, 2.0), (10.0, 3.0), (1000.0, 4.0)],
+            )
+            .render()
+            .unwrap();
+        let t = texts(&svg);
+        assert!(
+            t.contains(&"10".to_string()) && t.contains(&"1000".to_string()),
+            "{t:?}"
+        );
+        assert_eq!(count(&svg, "<circle"), 2);
+    }
+
+    #[test]
     fn line_plot_is_well_formed_and_self_contained() {
         let svg = Plot::new("Mean pore size", "time (s)", "mean pore diameter (µm)")
-            .line_with_markers("A", vec![(0.0, 1.0), (1.0, 2.0), (2.0, 1.5)])
-            .render();
-        check_well_formed(&svg).unwrap();
+            .line_with_markers("a", vec![(0.0, 12.0), (10.0, 14.5), (20.0, 15.1)])
+            .render()
+            .unwrap();
+        let t = texts(&svg);
+        for label in [
+            "Mean pore size",
+            "time (s)",
+            "mean pore diameter (µm)",
+            "0",
+            "20",
+        ] {
+            assert!(t.contains(&label.to_string()), "{label:?} not in {t:?}");
+        }
         assert!(svg.contains(r#"viewBox="0 0 640 420""#));
         assert!(svg.contains(r#"font-family="sans-serif""#));
-        assert!(svg.contains("mean pore diameter (µm)"));
-        assert_eq!(count(&svg, "<path "), 1);
-        assert_eq!(count(&svg, "<circle "), 3);
-        for forbidden in ["<style", "<script", "@import", "href", "NaN", "inf"] {
+        // One line of three points with a marker each; one series has no legend.
+        assert_eq!(series_lines(&svg), 1);
+        assert_eq!(count(&svg, "<circle"), 3);
+        assert!(!t.contains(&"a".to_string()), "{t:?}");
+        for forbidden in ["<image", "<script", "href", "@import", "url("] {
             assert!(!svg.contains(forbidden), "found {forbidden}");
         }
     }
@@ -1246,49 +1229,59 @@ mod tests {
                 ],
             )
             .scatter("s", vec![(0.5, f64::NEG_INFINITY), (1.5, 2.0)])
-            .render();
-        check_well_formed(&svg).unwrap();
+            .render()
+            .unwrap();
+        texts(&svg);
         assert!(!svg.contains("NaN") && !svg.contains("inf"));
         // 3 finite line markers + 1 finite scatter point + 2 legend markers.
-        assert_eq!(count(&svg, "<circle "), 6);
-        // The NaN breaks the line: one sub-path of two points; the lone first point is a marker.
-        let path = svg.lines().find(|l| l.starts_with("<path ")).unwrap();
-        assert_eq!(count(path, "M"), 1);
-        assert_eq!(count(path, "L"), 1);
+        assert_eq!(count(&svg, "<circle"), 6);
+        // The NaN breaks the line: one line of two points (the lone first point is a marker),
+        // and the legend's swatch.
+        assert_eq!(series_lines(&svg), 2);
     }
 
     #[test]
     fn lone_point_without_markers_is_a_dot() {
         let svg = Plot::new("t", "x", "y")
             .line("one", vec![(1.0, 1.0)])
-            .render();
-        check_well_formed(&svg).unwrap();
-        assert_eq!(count(&svg, "<path "), 0);
-        assert_eq!(count(&svg, "<circle "), 1);
+            .render()
+            .unwrap();
+        texts(&svg);
+        assert_eq!(series_lines(&svg), 0);
+        assert_eq!(count(&svg, "<circle"), 1);
     }
 
     #[test]
     fn text_is_escaped() {
         let svg = Plot::new("a < b & \"c\" > d", "x & y", "<y>")
+            .note("n & m")
             .line("s1 & s2", vec![(0.0, 0.0), (1.0, 1.0)])
             .line("\u{1}ctrl", vec![])
-            .render();
-        check_well_formed(&svg).unwrap();
-        assert!(svg.contains("a &lt; b &amp; &quot;c&quot; &gt; d"));
-        assert!(svg.contains("x &amp; y") && svg.contains("&lt;y&gt;"));
-        assert!(svg.contains("s1 &amp; s2"));
+            .render()
+            .unwrap();
+        let t = texts(&svg);
+        for label in [
+            "a < b & \"c\" > d",
+            "x & y",
+            "<y>",
+            "n & m",
+            "s1 & s2",
+            "ctrl",
+        ] {
+            assert!(t.contains(&label.to_string()), "{label:?} not in {t:?}");
+        }
         assert!(!svg.contains('\u{1}'));
     }
 
     #[test]
-    fn histogram_emits_one_rect_per_bin() {
+    fn histogram_emits_one_bar_per_bin() {
         let edges: Vec<f64> = (0..=7).map(|i| i as f64 * 2.5).collect();
         let counts = vec![1.0, 4.0, 9.0, 6.0, 0.0, 2.0, 1.0];
         let plot = Plot::new("PSD", "pore diameter (µm)", "count").bars("t = 0 s", edges, counts);
-        let svg = plot.render();
-        check_well_formed(&svg).unwrap();
-        assert_eq!(count(&svg, r#"class="bar""#), 7);
-        assert_eq!(count(&svg, r#"class="legend""#), 0);
+        let svg = plot.render().unwrap();
+        texts(&svg);
+        // A translucent fill per bin with a height (the empty bin has none to draw).
+        assert_eq!(count(&svg, &format!(r#"opacity="{BAR_FILL_OPACITY}""#)), 6);
         plot.validate().unwrap();
     }
 
@@ -1306,15 +1299,13 @@ mod tests {
                 edges.clone(),
                 normalised_density(&edges, &[5.0, 1.0, 0.0]),
             )
-            .render();
-        check_well_formed(&svg).unwrap();
-        // 3 + 3 bars, plus one swatch per legend entry.
-        assert_eq!(count(&svg, r#"class="bar""#), 6);
-        assert_eq!(
-            count(&svg, &format!(r#"fill-opacity="{BAR_FILL_OPACITY}""#)),
-            4
-        );
-        assert!(svg.contains(PALETTE[0]) && svg.contains(PALETTE[1]));
+            .render()
+            .unwrap();
+        let t = texts(&svg);
+        // 3 + 2 bars with a height, plus one swatch per legend entry.
+        assert_eq!(count(&svg, &format!(r#"opacity="{BAR_FILL_OPACITY}""#)), 7);
+        assert!(t.contains(&"t = 0 s".to_string()) && t.contains(&"t = 60 s".to_string()));
+        assert!(svg.contains(&hex(PALETTE[0])) && svg.contains(&hex(PALETTE[1])));
     }
 
     #[test]
@@ -1335,12 +1326,11 @@ mod tests {
 
     #[test]
     fn legend_only_with_more_than_one_series() {
-        let one = Plot::new("t", "x", "y").line("a", vec![(0.0, 0.0), (1.0, 1.0)]);
-        assert!(!one.render().contains(r#"class="legend""#));
-        let two = one.scatter("b", vec![(0.5, 0.5)]);
-        let svg = two.render();
-        assert_eq!(count(&svg, r#"class="legend""#), 1);
-        assert!(svg.contains(">a</text>") && svg.contains(">b</text>"));
+        let one = Plot::new("t", "x", "y").line("alpha", vec![(0.0, 0.0), (1.0, 1.0)]);
+        assert!(!texts(&one.render().unwrap()).contains(&"alpha".to_string()));
+        let two = one.scatter("beta", vec![(0.5, 0.5)]);
+        let t = texts(&two.render().unwrap());
+        assert!(t.contains(&"alpha".to_string()) && t.contains(&"beta".to_string()));
     }
 
     #[test]
@@ -1360,19 +1350,24 @@ mod tests {
             Plot::new("reversed", "x", "y")
                 .x_range(10.0, 0.0)
                 .line("a", vec![(0.0, 0.0), (5.0, 1.0)]),
+            Plot::new("log of nothing positive", "x", "y")
+                .log_y()
+                .y_range(-1.0, 0.0)
+                .line("a", vec![(0.0, 0.0), (5.0, -1.0)]),
             Plot::new("tiny", "x", "y")
                 .size_px(1.0, f64::NAN)
                 .line("a", vec![(0.0, 0.0), (1.0, 1.0)]),
         ];
         for plot in &plots {
-            let svg = plot.render();
-            check_well_formed(&svg).unwrap_or_else(|e| panic!("{}: {e}", plot.title));
+            let svg = plot.render().unwrap();
+            let t = texts(&svg);
+            assert!(t.contains(&plot.title), "{}: no title", plot.title);
             assert!(
                 !svg.contains("NaN") && !svg.contains("inf"),
                 "{}",
                 plot.title
             );
-            assert!(count(&svg, "<line ") >= 4, "{}: no ticks", plot.title);
+            assert!(count(&svg, "<line") >= 4, "{}: no ticks", plot.title);
         }
     }
 
@@ -1386,9 +1381,14 @@ mod tests {
                 markers: false,
             });
         }
-        let svg = plot.render();
-        check_well_formed(&svg).unwrap();
-        assert!(svg.contains(r#"stroke-dasharray="6 3""#));
+        let svg = plot.render().unwrap();
+        texts(&svg);
+        // Eight solid lines, nine legend swatches, and the ninth line in dashes (a polyline
+        // each).
+        assert!(series_lines(&svg) > 8 + 9 + 2, "{}", series_lines(&svg));
+        for c in PALETTE {
+            assert!(svg.contains(&hex(c)), "{} unused", hex(c));
+        }
     }
 
     #[test]
@@ -1402,6 +1402,12 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("plot.y_range"));
+        let bad_log = Plot::new("t", "x", "y").log_x().x_range(0.0, 10.0);
+        let msg = bad_log.validate().unwrap_err().to_string();
+        assert!(
+            msg.contains("plot.x_range") && msg.contains("0 < lo"),
+            "{msg}"
+        );
         let bad_size = Plot::new("t", "x", "y").size_px(10.0, 420.0);
         assert!(bad_size
             .validate()
@@ -1416,7 +1422,10 @@ mod tests {
         let path = dir.path().join("psd.svg");
         let plot = Plot::new("t", "x", "y").line("a", vec![(0.0, 0.0), (1.0, 1.0)]);
         plot.write(&path).unwrap();
-        assert_eq!(std::fs::read_to_string(&path).unwrap(), plot.render());
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            plot.render().unwrap()
+        );
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert_eq!(names.len(), 1, "temporary file left behind");
         let bad = plot.bars("b", vec![0.0], vec![1.0]);

@@ -6,7 +6,8 @@
 //! `data-broken` on `<body>`), which the browser test reads.
 //!
 //! The run's own plots (`plots/`) are drawn here from the time series: compaction pressure,
-//! porosity and forces over time; normalised swelling against T*; tablet and wetted-slab
+//! porosity and forces over time, and the Heckel plot (ln 1/ε against pressure, loading and
+//! unloading); normalised swelling against T*; tablet and wetted-slab
 //! porosity and contact forces over the disintegration.
 
 pub mod reproduction;
@@ -68,7 +69,41 @@ pub fn write_compaction_plots(series: &Series, dir: &Path) -> Result<()> {
             points(series, "t_s", "die_radial_force_n", 1e3, 1.0),
         )
         .write(&plots.join("compaction_forces.svg"))?;
+    let (loading, unloading) = heckel_branches(series);
+    Plot::new("Heckel plot", "pressure (MPa)", "ln(1/ε)")
+        .legend_at(Corner::BottomRight)
+        .line("loading", loading)
+        .line("unloading", unloading)
+        .write(&plots.join("compaction_heckel.svg"))?;
     Ok(())
+}
+
+/// Points (x, y) of a plot line.
+pub type Points = Vec<(f64, f64)>;
+
+/// The Heckel plot's points, ln(1/ε) against the punch pressure (MPa), of the loading and of
+/// the unloading (phases 0 and 1 of the compaction series), while the upper punch presses
+/// (pressure > 0, so the porosity is the die's between the punches) and 0 < ε < 1.
+pub fn heckel_branches(series: &Series) -> (Points, Points) {
+    let (mut loading, mut unloading) = (Vec::new(), Vec::new());
+    if let (Some(phase), Some(p), Some(eps)) = (
+        series.column("phase"),
+        series.column("pressure_mpa"),
+        series.column("porosity"),
+    ) {
+        for ((&phase, &p), &eps) in phase.iter().zip(&p).zip(&eps) {
+            if !(p > 0.0 && eps > 0.0 && eps < 1.0) {
+                continue;
+            }
+            let point = (p, (1.0 / eps).ln());
+            if phase == 0.0 {
+                loading.push(point);
+            } else if phase == 1.0 {
+                unloading.push(point);
+            }
+        }
+    }
+    (loading, unloading)
 }
 
 /// Draws the disintegration plots into `dir/plots/` from the swelling series.
@@ -155,6 +190,20 @@ fn figures(dir: &Path, summary: &RunSummary) -> Vec<Figure> {
             ),
         );
         add(
+            "plots/compaction_heckel.svg",
+            "Compaction: Heckel plot",
+            format!(
+                "ln(1/ε) against the upper-punch pressure while the punch presses, for the \
+                 loading (to the peak {:.1} MPa) and the unloading: the porosity ε is the die's \
+                 between the punches. On loading, the slope K of its straight part gives the \
+                 Heckel yield pressure Py = 1/K; the unloading branch shows the elastic \
+                 recovery (porosity {:.1}% at the peak, {:.1}% after unloading).",
+                c.peak_pressure_mpa,
+                100.0 * c.at_peak.porosity,
+                100.0 * c.after_unloading.porosity
+            ),
+        );
+        add(
             "plots/compaction_forces.svg",
             "Compaction: wall forces",
             "Force on the upper and lower punches and the radial force on the die wall \
@@ -198,7 +247,10 @@ fn figures(dir: &Path, summary: &RunSummary) -> Vec<Figure> {
         "pores/psd.svg",
         "Pore-size distributions",
         "Distributions of pore-body diameter (open pore units inside the tablet) at t = 0, \
-         halfway to and at the maximum swelling (SPEC §10.2)."
+         halfway to and at the maximum swelling (SPEC §10.2), as probability densities. The \
+         size axis ends where 99.9% of each distribution lies (logarithmic when the plotted \
+         sizes span more than two decades); the line under the title counts the pore bodies \
+         beyond it, which pores/psd.csv holds with the rest."
             .into(),
     );
     add(
@@ -248,8 +300,8 @@ fn figures(dir: &Path, summary: &RunSummary) -> Vec<Figure> {
             format!(
                 "Cumulative porosity map (SPEC §10.3) of the central cuboid at process time \
                  {time} s, looking along {axis}: each pixel is the void fraction of the \
-                 voxel column behind it (colour bar: low to high porosity; the bounds are in \
-                 maps/{stem}.csv)."
+                 voxel column behind it; the colour bar gives the porosity of each colour \
+                 (the map's values are in maps/{stem}.csv)."
             ),
         );
     }
@@ -477,4 +529,30 @@ pub fn write_report(dir: &Path, summary: &RunSummary, config_toml: &str) -> Resu
         escape(config_toml)
     );
     write_atomic(&dir.join("report.html"), html.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heckel_branches_split_by_phase_and_keep_the_pressed_points() {
+        let mut series = Series::new(&["t_s", "phase", "pressure_mpa", "porosity"]);
+        for row in [
+            [0.0, 0.0, 0.0, 0.6],  // punch not yet touching: no pressure
+            [1.0, 0.0, 10.0, 0.5], // loading
+            [2.0, 0.0, 100.0, 0.2],
+            [3.0, 1.0, 50.0, 0.25], // unloading
+            [4.0, 1.0, 0.0, 0.3],   // lifted off
+            [5.0, 2.0, 0.0, 0.35],  // ejection
+            [6.0, 1.0, 20.0, 1.0],  // no solid: no ln(1/ε)
+        ] {
+            series.push(row.to_vec());
+        }
+        let (loading, unloading) = heckel_branches(&series);
+        let ln = |eps: f64| (1.0 / eps).ln();
+        assert_eq!(loading, [(10.0, ln(0.5)), (100.0, ln(0.2))]);
+        assert_eq!(unloading, [(50.0, ln(0.25))]);
+        assert!((ln(0.5) - std::f64::consts::LN_2).abs() < 1e-15);
+    }
 }
