@@ -643,3 +643,59 @@ fn far_flung_spheres_are_refused_not_binned() {
         assert!(e.contains("sphere id 5"), "{e}");
     }
 }
+
+#[test]
+fn a_run_name_is_a_name_not_a_path() {
+    let old = "name = \"quickstart\"";
+    let long = "x".repeat(10_000_000);
+    for (name, says) in [
+        ("../../../../x", "path separators"),
+        ("/var/x", "path separators"),
+        ("a\\\\b", "path separators"),
+        ("", "empty"),
+        ("..", "'.'"),
+        (".hidden", "'.'"),
+        ("tab\\there", "control"),
+        (long.as_str(), "10000000 characters"),
+    ] {
+        let e = invalid_field(&quickstart_with("name", old, &format!("name = \"{name}\"")));
+        assert!(e.contains("name") && e.contains(says), "{name:.40}: {e}");
+        // The message stays one short line, whatever the name's length.
+        assert!(e.len() < 300, "{} bytes: {e:.300}", e.len());
+    }
+    for name in [
+        "quickstart-2",
+        "PH101 ε = 22% (run 3)",
+        "ph101_ccs2_full_size",
+    ] {
+        let text = quickstart_with("name", old, &format!("name = \"{name}\""));
+        Config::from_toml(&text, "t")
+            .and_then(|c| c.validate())
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
+
+#[test]
+fn errors_name_the_unknown_key_and_show_values_as_written() {
+    // An unknown key inside a component: named with its table, not as the key before it.
+    let text = quickstart_with(
+        "formulation",
+        "count = 300 }",
+        "count = 300, colour = \"red\" }",
+    );
+    let e = Config::from_toml(&text, "t").unwrap_err().to_string();
+    assert!(
+        e.contains("[formulation]: unknown field `colour`") && !e.contains("field `count`"),
+        "{e}"
+    );
+    // A front given two ways: the message shows the keys as written, not a Rust dump.
+    let e = invalid_field(&quickstart_with(
+        "swelling",
+        "front = { preset = \"ph101_eps22\" }",
+        "front = { preset = \"ph101_eps22\", a_mm = 0.4 }",
+    ));
+    assert!(
+        e.contains("{ preset = \"ph101_eps22\", a_mm = 0.4 }") && !e.contains("Some("),
+        "{e}"
+    );
+}

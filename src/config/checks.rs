@@ -7,6 +7,7 @@ impl Config {
     /// Checks the fields of every section but `[swelling]`, `[[materials]]` and
     /// `[formulation]` (those are checked as they are resolved).
     pub(super) fn check_fields(&self) -> Result<()> {
+        run_name(&self.name)?;
         let c = &self.contact;
         positive("contact.k1_n_per_m", c.k1_n_per_m)?;
         positive("contact.kp_n_per_m", c.kp_n_per_m)?;
@@ -152,6 +153,41 @@ impl Config {
             self.output.checkpoint_interval_s,
         )?;
         Ok(())
+    }
+}
+
+/// Longest run name, in characters (it names the default output directory, `runs/NAME`).
+pub const MAX_NAME_CHARS: usize = 100;
+
+/// A run name is a name, not a path: 1 to [`MAX_NAME_CHARS`] characters, no path separator,
+/// no control character, not `.` or `..` and not starting with `.` (a hidden directory).
+fn run_name(name: &str) -> Result<()> {
+    let n = name.chars().count();
+    let bad = name
+        .chars()
+        .find(|&c| c == '/' || c == '\\' || c.is_control());
+    let problem = if n == 0 {
+        Some("must not be empty".to_string())
+    } else if n > MAX_NAME_CHARS {
+        Some(format!(
+            "{n} characters; at most {MAX_NAME_CHARS} are allowed"
+        ))
+    } else if let Some(c) = bad {
+        Some(format!(
+            "contains {c:?}; a name has no path separators or control characters"
+        ))
+    } else if name.starts_with('.') {
+        Some("must not start with '.' (no hidden directories, no '..')".to_string())
+    } else {
+        None
+    };
+    match problem {
+        None => Ok(()),
+        Some(allowed) => {
+            let shown: String = name.chars().take(40).collect();
+            let shown = if n > 40 { format!("{shown}…") } else { shown };
+            Err(Error::invalid("name", format!("{shown:?}"), allowed))
+        }
     }
 }
 

@@ -32,7 +32,18 @@ impl Config {
                     let before = &text[..s.start.min(text.len())];
                     let line = before.matches('\n').count() + 1;
                     let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-                    (format!(":{line}:{col}"), key_context(before))
+                    // A span on a key (an unknown field) names that key's table; a span
+                    // on a value names the value's key.
+                    let after = &text[s.end.min(text.len())..];
+                    let on_key = after.trim_start_matches([' ', '\t']).starts_with('=');
+                    let context = if on_key {
+                        table_header(before)
+                            .map(|h| format!("{h}: "))
+                            .unwrap_or_default()
+                    } else {
+                        key_context(before)
+                    };
+                    (format!(":{line}:{col}"), context)
                 })
                 .unwrap_or_default();
             Error::Parse {
@@ -99,14 +110,19 @@ fn key_context(before: &str) -> String {
     if key.is_empty() {
         return String::new();
     }
-    let table = before
+    let table = table_header(before)
+        .map(|h| format!(" in {h}"))
+        .unwrap_or_default();
+    format!("field `{key}`{table}: ")
+}
+
+/// The last table header (`[die]`, `[[materials]]`) in `before`, if any.
+fn table_header(before: &str) -> Option<&str> {
+    before
         .lines()
         .rev()
         .map(str::trim)
         .find(|l| l.starts_with('['))
-        .map(|l| format!(" in {l}"))
-        .unwrap_or_default();
-    format!("field `{key}`{table}: ")
 }
 
 /// Largest particle count a configuration may ask for (u32 ids, headroom for the GPU).

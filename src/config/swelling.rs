@@ -45,11 +45,20 @@ impl Config {
                 }
             },
             _ => {
+                let f = &sw.front;
+                let given: Vec<String> = [
+                    f.preset.as_ref().map(|p| format!("preset = {p:?}")),
+                    f.a_mm.map(|a| format!("a_mm = {a}")),
+                    f.b.map(|b| format!("b = {b}")),
+                ]
+                .into_iter()
+                .flatten()
+                .collect();
                 return Err(Error::invalid(
                     "swelling.front",
-                    format!("{:?}", sw.front),
+                    format!("{{ {} }}", given.join(", ")),
                     "give either preset, or both a_mm and b",
-                ))
+                ));
             }
         };
         let n = &self.numerics;
