@@ -46,6 +46,9 @@ pub enum Error {
     /// An output directory that would be overwritten.
     #[error("output directory {0} exists and is not empty")]
     OutputExists(PathBuf),
+    /// An output file that would be overwritten.
+    #[error("output file {0} exists")]
+    OutputFileExists(PathBuf),
     /// A run that failed physically (blow-up, particle escape, …).
     #[error("run failed: {0}")]
     Run(String),

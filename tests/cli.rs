@@ -210,6 +210,45 @@ fn existing_output_directory_is_not_overwritten() {
 }
 
 #[test]
+fn an_existing_output_file_and_a_path_that_is_no_file_are_named_for_what_they_are() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, GOOD).unwrap();
+    let file = dir.path().join("existing.csv");
+    std::fs::write(&file, "mine").unwrap();
+    let o = Command::new(BIN)
+        .args([
+            "pack",
+            cfg.to_str().unwrap(),
+            "--output",
+            file.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("output file") && err.contains("--force") && !err.contains("directory"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+    // A device file is something, but neither a checkpoint file nor a directory.
+    let o = Command::new(BIN)
+        .args(["resume", "/dev/null"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("neither a file nor a directory"), "{err}");
+    let gone = dir.path().join("gone");
+    let o = Command::new(BIN)
+        .args(["resume", gone.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nothing at that path"));
+}
+
+#[test]
 fn backend_flag_selects_the_engine_and_refuses_unknown_names() {
     let dir = tempfile::tempdir().unwrap();
     // Coarse numerics: this test is about the flag, not the physics.

@@ -64,7 +64,7 @@ pub fn pack(a: PackCmd) -> Result<()> {
     threads(common.threads)?;
     let setup = load(Some(&a.config), common.seed)?;
     if a.output.exists() && !a.force {
-        return Err(Error::OutputExists(a.output));
+        return Err(Error::OutputFileExists(a.output));
     }
     let device = Device::open(common.backend.into())?;
     if !common.quiet {

@@ -158,7 +158,9 @@ pub fn describe(e: &Error) -> String {
             "option error: --{} = {value}: {allowed}",
             option.replace('_', "-")
         ),
-        Error::OutputExists(_) => format!("{e}: choose another --output or pass --force"),
+        Error::OutputExists(_) | Error::OutputFileExists(_) => {
+            format!("{e}: choose another --output or pass --force")
+        }
         Error::Device(_) => {
             format!("{e} (`tabletdem resume RUN --backend cpu` goes on on the CPU)")
         }

@@ -287,11 +287,15 @@ pub fn find(path: &Path) -> Result<(RunCheckpoint, PathBuf, PathBuf)> {
         return Ok((ck, path.to_path_buf(), run_dir_of(path)));
     }
     if !path.is_dir() {
+        let found = if path.exists() {
+            "that is neither a file nor a directory"
+        } else {
+            "there is nothing at that path"
+        };
         return Err(Error::invalid(
             "CHECKPOINT",
             path.display(),
-            "a checkpoint file, a run directory or its checkpoints/ directory; there is \
-             nothing at that path",
+            format!("a checkpoint file, a run directory or its checkpoints/ directory; {found}"),
         ));
     }
     let dir = if path.join(DIR).is_dir() {
