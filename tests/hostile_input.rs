@@ -699,3 +699,31 @@ fn errors_name_the_unknown_key_and_show_values_as_written() {
         "{e}"
     );
 }
+
+#[test]
+fn time_steps_and_output_intervals_that_would_never_end_are_refused() {
+    // dt far below tc: 10⁴ steps a contact and more, the run would not end.
+    let e = invalid_field(&quickstart_with("numerics", "dt_s = 1e-7", "dt_s = 1e-300"));
+    assert!(
+        e.contains("numerics.dt_s") && e.contains("10⁴ steps"),
+        "{e}"
+    );
+    // A mass scaling of 1e300 makes tc enormous: the same refusal, not an unpressed tablet.
+    let e = invalid_field(&quickstart_with(
+        "numerics",
+        "mass_scaling = 100\n",
+        "mass_scaling = 1e300\n",
+    ));
+    assert!(e.contains("numerics.dt_s") && e.contains("below"), "{e}");
+    // An output interval past the ejection's longest time: the ejection ends only at an
+    // output, so the run would go on for the whole interval.
+    let e = invalid_field(&quickstart_with(
+        "numerics",
+        "output_interval_s = 2e-5",
+        "output_interval_s = 10",
+    ));
+    assert!(
+        e.contains("numerics.output_interval_s") && e.contains("compaction.ejection_max_time_s"),
+        "{e}"
+    );
+}

@@ -7,8 +7,8 @@ use super::sizes::SizeModel;
 use super::*;
 use crate::physics::params::{ContactRatios, MaterialContact, PairTable};
 use crate::physics::timestep::{
-    check_time_step, critical_time_step, mass_scaling_for, StepCheck, DT_REFUSE_FRACTION,
-    DT_WARN_FRACTION,
+    check_time_step, critical_time_step, mass_scaling_for, StepCheck, DT_MIN_FRACTION,
+    DT_REFUSE_FRACTION, DT_WARN_FRACTION,
 };
 
 impl Config {
@@ -62,6 +62,18 @@ impl Config {
                 format!("tc = {tc:e} s"),
                 "the smallest sphere's mass and the stiffest contact must give a finite critical \
                  time step greater than 0",
+            ));
+        }
+        if n.dt_s < DT_MIN_FRACTION * tc {
+            return Err(Error::invalid(
+                "numerics.dt_s",
+                n.dt_s,
+                format!(
+                    "is {:.1e}·tc, below the smallest useful {DT_MIN_FRACTION}·tc (tc = {tc:.3e} \
+                     s: more than 10⁴ steps a contact, the run would not end): use dt_s ≥ {:.3e}",
+                    n.dt_s / tc,
+                    DT_MIN_FRACTION * tc
+                ),
             ));
         }
         let dt_check = check_time_step(n.dt_s, tc);

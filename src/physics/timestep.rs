@@ -4,6 +4,9 @@
 pub const DT_WARN_FRACTION: f64 = 0.2;
 /// Fraction of tc above which a time step is refused.
 pub const DT_REFUSE_FRACTION: f64 = 0.35;
+/// Smallest dt/tc a configuration may ask for: below it a contact takes more than 10⁴ steps
+/// to resolve, and a run (e.g. `dt_s = 1e-300`) would never end.
+pub const DT_MIN_FRACTION: f64 = 1e-4;
 
 /// Critical time step tc = π·sqrt(m_min/k_max) (s), with `m_min_kg` the smallest (scaled)
 /// mass and `k_max_n_per_m` the largest stiffness.
