@@ -11,9 +11,77 @@ use crate::physics::timestep::{
     DT_REFUSE_FRACTION, DT_WARN_FRACTION,
 };
 
+/// What [`Config::resolve`] has before it checks the time step.
+struct Resolved {
+    materials: Vec<Material>,
+    counts: Vec<u64>,
+    pairs: PairTable,
+    /// Mass of the smallest sphere that can be drawn, mass scaling included (kg).
+    m_min_kg: f64,
+    tc_s: f64,
+}
+
 impl Config {
     /// Resolves a config whose fields [`Config::check_fields`] accepted.
     pub(super) fn resolve(&self) -> Result<Setup> {
+        let n = &self.numerics;
+        let Resolved {
+            materials,
+            counts,
+            pairs,
+            m_min_kg: m_min,
+            tc_s: tc,
+        } = self.resolve_to_critical_step()?;
+        if n.dt_s < DT_MIN_FRACTION * tc {
+            return Err(Error::invalid(
+                "numerics.dt_s",
+                n.dt_s,
+                format!(
+                    "is {:.1e}·tc, below the smallest useful {DT_MIN_FRACTION}·tc (tc = {tc:.3e} \
+                     s: more than 10⁴ steps a contact, the run would not end): use dt_s ≥ {:.3e}",
+                    n.dt_s / tc,
+                    DT_MIN_FRACTION * tc
+                ),
+            ));
+        }
+        let dt_check = check_time_step(n.dt_s, tc);
+        if let StepCheck::Refuse { fraction } = dt_check {
+            return Err(Error::invalid(
+                "numerics.dt_s",
+                n.dt_s,
+                format!(
+                    "is {fraction:.2}·tc, above the stable {DT_REFUSE_FRACTION}·tc \
+                     (tc = π·sqrt(m_min/k_max) = {tc:.3e} s): use dt_s ≤ {:.3e} \
+                     or numerics.mass_scaling ≥ {:.3e}",
+                    DT_WARN_FRACTION * tc,
+                    n.mass_scaling * mass_scaling_for(n.dt_s, tc, DT_WARN_FRACTION)
+                ),
+            ));
+        }
+        let m_dry_min = m_min / n.mass_scaling;
+        let swelling = self.validate_swelling(m_dry_min, pairs.max_stiffness())?;
+        Ok(Setup {
+            config: self.clone(),
+            materials,
+            counts,
+            pairs,
+            tc_s: tc,
+            dt_check,
+            swelling,
+        })
+    }
+
+    /// The critical time step of a config whose fields [`Config::check_fields`] accepted,
+    /// whatever its `numerics.dt_s` (the calibration picks a stable step for a stiffer
+    /// candidate from it).
+    pub fn critical_time_step_s(&self) -> Result<f64> {
+        self.check_fields()?;
+        Ok(self.resolve_to_critical_step()?.tc_s)
+    }
+
+    /// Materials, counts and the pair table, checked against the die, and the critical
+    /// time step: everything of [`Config::resolve`] before the step is checked.
+    fn resolve_to_critical_step(&self) -> Result<Resolved> {
         let (c, d, n) = (&self.contact, &self.die, &self.numerics);
         let (materials, counts) = self.resolve_formulation()?;
         let d_min = materials
@@ -64,42 +132,12 @@ impl Config {
                  time step greater than 0",
             ));
         }
-        if n.dt_s < DT_MIN_FRACTION * tc {
-            return Err(Error::invalid(
-                "numerics.dt_s",
-                n.dt_s,
-                format!(
-                    "is {:.1e}·tc, below the smallest useful {DT_MIN_FRACTION}·tc (tc = {tc:.3e} \
-                     s: more than 10⁴ steps a contact, the run would not end): use dt_s ≥ {:.3e}",
-                    n.dt_s / tc,
-                    DT_MIN_FRACTION * tc
-                ),
-            ));
-        }
-        let dt_check = check_time_step(n.dt_s, tc);
-        if let StepCheck::Refuse { fraction } = dt_check {
-            return Err(Error::invalid(
-                "numerics.dt_s",
-                n.dt_s,
-                format!(
-                    "is {fraction:.2}·tc, above the stable {DT_REFUSE_FRACTION}·tc \
-                     (tc = π·sqrt(m_min/k_max) = {tc:.3e} s): use dt_s ≤ {:.3e} \
-                     or numerics.mass_scaling ≥ {:.3e}",
-                    DT_WARN_FRACTION * tc,
-                    n.mass_scaling * mass_scaling_for(n.dt_s, tc, DT_WARN_FRACTION)
-                ),
-            ));
-        }
-        let m_dry_min = m_min / n.mass_scaling;
-        let swelling = self.validate_swelling(m_dry_min, pairs.max_stiffness())?;
-        Ok(Setup {
-            config: self.clone(),
+        Ok(Resolved {
             materials,
             counts,
             pairs,
+            m_min_kg: m_min,
             tc_s: tc,
-            dt_check,
-            swelling,
         })
     }
 

@@ -157,8 +157,7 @@ pub fn with_stiffness(config: &Config, k1: f64, kp: f64) -> Result<Setup> {
     // A stiffer candidate needs a shorter step: the config's dt where stable, else
     // STIFF_DT_OVER_TC of the candidate's critical step (recorded with the candidate).
     let dt = c.numerics.dt_s;
-    c.numerics.dt_s = f64::MIN_POSITIVE;
-    let tc = c.validate()?.tc_s;
+    let tc = c.critical_time_step_s()?;
     c.numerics.dt_s = match check_time_step(dt, tc) {
         StepCheck::Refuse { .. } => STIFF_DT_OVER_TC * tc,
         _ => dt,
