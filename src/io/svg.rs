@@ -38,7 +38,7 @@ use plotters::coord::Shift;
 use plotters::prelude::{
     Cartesian2d, ChartBuilder, ChartContext, Circle, Color, DashedLineSeries, DrawingArea,
     EmptyElement, FontDesc, FontStyle, IntoDrawingArea, IntoFont, PathElement, RGBColor, Rectangle,
-    SVGBackend, SeriesLabelPosition, Text,
+    SVGBackend, SeriesLabelPosition, ShapeStyle, Text,
 };
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -463,7 +463,6 @@ impl Plot {
                     .pos(Pos::new(HPos::Center, VPos::Top)),
             ))?;
         }
-        let (x_labels, y_labels) = (x.clone(), y.clone());
         let mut chart = ChartBuilder::on(root)
             .margin_top(title_h + note_h)
             .margin_right(right)
@@ -474,8 +473,8 @@ impl Plot {
             .configure_mesh()
             .x_desc(xml_text(&self.x_label))
             .y_desc(xml_text(&self.y_label))
-            .x_label_formatter(&|v| x_labels.label(*v))
-            .y_label_formatter(&|v| y_labels.label(*v))
+            .x_label_formatter(&|v| x.label(*v))
+            .y_label_formatter(&|v| y.label(*v))
             .label_style(font(FONT_TICK_PX).color(&TEXT_COLOUR))
             .axis_desc_style(font(FONT_LABEL_PX).color(&TEXT_COLOUR))
             .bold_line_style(GRID_COLOUR.stroke_width(1))
@@ -528,10 +527,13 @@ impl Plot {
         i: usize,
         series: &PlotSeries,
     ) -> std::result::Result<(), Box<dyn std::error::Error>> {
-        let colour = PALETTE[i % PALETTE.len()];
-        let dashed = (i / PALETTE.len()) % 2 == 1;
-        let line = colour.stroke_width(LINE_WIDTH_PX);
-        let dot = colour.filled();
+        let SeriesStyle {
+            colour,
+            dashed,
+            line,
+            dot,
+            bar_fill,
+        } = SeriesStyle::of(i);
         // Data in axis units, with the points a line cannot show (not finite, outside the
         // window) as None.
         let place = |&(px, py): &(f64, f64)| {
@@ -576,7 +578,6 @@ impl Plot {
                 chart.draw_series(placed.map(|p| Circle::new(p, MARKER_RADIUS_PX, dot)))?;
             }
             PlotSeries::Bars { edges, heights, .. } => {
-                let fill = colour.mix(BAR_FILL_OPACITY).filled();
                 let base = match self.y_scale {
                     Scale::Linear => 0.0f64.clamp(y.lo, y.hi),
                     Scale::Log => y.lo,
@@ -598,7 +599,7 @@ impl Plot {
                         rects.push([(a, base), (b, top)]);
                     }
                 }
-                chart.draw_series(rects.iter().map(|&r| Rectangle::new(r, fill)))?;
+                chart.draw_series(rects.iter().map(|&r| Rectangle::new(r, bar_fill)))?;
                 chart.draw_series(
                     rects
                         .iter()
@@ -616,10 +617,13 @@ impl Plot {
         i: usize,
         series: &PlotSeries,
     ) -> std::result::Result<(), Box<dyn std::error::Error>> {
-        let colour = PALETTE[i % PALETTE.len()];
-        let line = colour.stroke_width(LINE_WIDTH_PX);
-        let dot = colour.filled();
-        let bar_fill = colour.mix(BAR_FILL_OPACITY).filled();
+        let SeriesStyle {
+            colour,
+            line,
+            dot,
+            bar_fill,
+            ..
+        } = SeriesStyle::of(i);
         let anno = chart.draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?;
         anno.label(xml_text(series.name()));
         let half = LEGEND_SWATCH_PX / 2;
@@ -695,6 +699,30 @@ impl Plot {
             }
         }
         (xb, yb)
+    }
+}
+
+/// The look of series `i`: its palette colour (dashed lines once the palette is used up),
+/// shared by the series and its legend entry.
+#[derive(Debug, Clone, Copy)]
+struct SeriesStyle {
+    colour: RGBColor,
+    dashed: bool,
+    line: ShapeStyle,
+    dot: ShapeStyle,
+    bar_fill: ShapeStyle,
+}
+
+impl SeriesStyle {
+    fn of(i: usize) -> SeriesStyle {
+        let colour = PALETTE[i % PALETTE.len()];
+        SeriesStyle {
+            colour,
+            dashed: i >= PALETTE.len(),
+            line: colour.stroke_width(LINE_WIDTH_PX),
+            dot: colour.filled(),
+            bar_fill: colour.mix(BAR_FILL_OPACITY).filled(),
+        }
     }
 }
 
@@ -1046,6 +1074,16 @@ mod tests {
             .collect()
     }
 
+    /// Panics naming the first of `labels` that is not among `texts`.
+    fn assert_has_texts(texts: &[String], labels: &[&str]) {
+        for label in labels {
+            assert!(
+                texts.iter().any(|t| t == label),
+                "{label:?} not in {texts:?}"
+            );
+        }
+    }
+
     fn count(doc: &str, needle: &str) -> usize {
         doc.matches(needle).count()
     }
@@ -1181,10 +1219,7 @@ mod tests {
             .render()
             .unwrap();
         let t = texts(&svg);
-        assert!(
-            t.contains(&"10".to_string()) && t.contains(&"1000".to_string()),
-            "{t:?}"
-        );
+        assert_has_texts(&t, &["10", "1000"]);
         assert_eq!(count(&svg, "<circle"), 2);
     }
 
@@ -1195,15 +1230,16 @@ mod tests {
             .render()
             .unwrap();
         let t = texts(&svg);
-        for label in [
-            "Mean pore size",
-            "time (s)",
-            "mean pore diameter (µm)",
-            "0",
-            "20",
-        ] {
-            assert!(t.contains(&label.to_string()), "{label:?} not in {t:?}");
-        }
+        assert_has_texts(
+            &t,
+            &[
+                "Mean pore size",
+                "time (s)",
+                "mean pore diameter (µm)",
+                "0",
+                "20",
+            ],
+        );
         assert!(svg.contains(r#"viewBox="0 0 640 420""#));
         assert!(svg.contains(r#"font-family="sans-serif""#));
         // One line of three points with a marker each; one series has no legend.
@@ -1260,16 +1296,17 @@ mod tests {
             .render()
             .unwrap();
         let t = texts(&svg);
-        for label in [
-            "a < b & \"c\" > d",
-            "x & y",
-            "<y>",
-            "n & m",
-            "s1 & s2",
-            "ctrl",
-        ] {
-            assert!(t.contains(&label.to_string()), "{label:?} not in {t:?}");
-        }
+        assert_has_texts(
+            &t,
+            &[
+                "a < b & \"c\" > d",
+                "x & y",
+                "<y>",
+                "n & m",
+                "s1 & s2",
+                "ctrl",
+            ],
+        );
         assert!(!svg.contains('\u{1}'));
     }
 
@@ -1304,7 +1341,7 @@ mod tests {
         let t = texts(&svg);
         // 3 + 2 bars with a height, plus one swatch per legend entry.
         assert_eq!(count(&svg, &format!(r#"opacity="{BAR_FILL_OPACITY}""#)), 7);
-        assert!(t.contains(&"t = 0 s".to_string()) && t.contains(&"t = 60 s".to_string()));
+        assert_has_texts(&t, &["t = 0 s", "t = 60 s"]);
         assert!(svg.contains(&hex(PALETTE[0])) && svg.contains(&hex(PALETTE[1])));
     }
 
@@ -1330,7 +1367,7 @@ mod tests {
         assert!(!texts(&one.render().unwrap()).contains(&"alpha".to_string()));
         let two = one.scatter("beta", vec![(0.5, 0.5)]);
         let t = texts(&two.render().unwrap());
-        assert!(t.contains(&"alpha".to_string()) && t.contains(&"beta".to_string()));
+        assert_has_texts(&t, &["alpha", "beta"]);
     }
 
     #[test]

@@ -553,6 +553,5 @@ mod tests {
         let ln = |eps: f64| (1.0 / eps).ln();
         assert_eq!(loading, [(10.0, ln(0.5)), (100.0, ln(0.2))]);
         assert_eq!(unloading, [(50.0, ln(0.25))]);
-        assert!((ln(0.5) - std::f64::consts::LN_2).abs() < 1e-15);
     }
 }
