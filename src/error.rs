@@ -107,3 +107,29 @@ impl Error {
         }
     }
 }
+
+/// A number as a reader wants it in a message: plain between 10⁻⁴ and 10⁶ (`0.25`,
+/// `105`), with an exponent outside (`1e8`, `1e300`, `2.5e-7`), never a hundred digits.
+pub fn number(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e6).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::number;
+
+    #[test]
+    fn numbers_are_short() {
+        assert_eq!(number(0.25), "0.25");
+        assert_eq!(number(105.0), "105");
+        assert_eq!(number(1e8), "1e8");
+        assert_eq!(number(1e300), "1e300");
+        assert_eq!(number(-2.5e-7), "-2.5e-7");
+        assert_eq!(number(0.0), "0");
+        assert_eq!(number(f64::NAN), "NaN");
+    }
+}

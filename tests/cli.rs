@@ -54,7 +54,7 @@ fn malformed_configs_and_inputs_are_refused_with_one_line_naming_the_field() {
             // More spheres than this machine's memory holds (the estimate is ~3.6 kB a
             // sphere; 10⁸ would need ~340 GiB): refused before anything is allocated.
             GOOD.replace("count = 50", "count = 100000000")
-                .replace("radius_m = 0.3e-3", "radius_m = 0.02"),
+                .replace("radius_m = 0.3e-3", "radius_m = 0.02\nheight_m = 0.2"),
             vec![],
             "particles, the CPU has",
         ),
@@ -411,7 +411,7 @@ fn a_tablet_too_big_for_the_gpu_bindings_is_refused_before_anything_is_allocated
     let dir = tempfile::tempdir().unwrap();
     let config = GOOD
         .replace("count = 50", &format!("count = {n}"))
-        .replace("radius_m = 0.3e-3", "radius_m = 0.02");
+        .replace("radius_m = 0.3e-3", "radius_m = 0.02\nheight_m = 0.2");
     let (code, stderr) = compact(dir.path(), &config, &["--backend", "gpu"]);
     assert_eq!(code, 2, "{stderr}");
     let refused = if host_refuses {
@@ -474,4 +474,53 @@ fn bench_writes_its_ladder_and_refuses_bad_sizes() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap()).unwrap();
     assert_eq!(json.as_array().map(|a| a.len()), Some(4));
+}
+
+#[test]
+fn a_packing_of_another_tablet_and_a_fill_above_the_die_are_refused_writing_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    // Three spheres under a config of 50: the file is of another tablet.
+    let three = dir.path().join("three.csv");
+    std::fs::write(
+        &three,
+        "id,x,y,z,r,material\n0,0,0,5e-5,4e-5,PH101\n1,1e-4,0,5e-5,4e-5,PH101\n\
+         2,-1e-4,0,5e-5,4e-5,PH101\n",
+    )
+    .unwrap();
+    let (code, err) = compact(dir.path(), GOOD, &["--packing", three.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("3 spheres of \"PH101\"") && err.contains("has 50"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    // A die too short for any fill is refused by validate, naming the least height...
+    let (code, err) = compact(
+        dir.path(),
+        &GOOD.replace("radius_m = 0.3e-3", "radius_m = 0.3e-3\nheight_m = 1e-5"),
+        &[],
+    );
+    assert_eq!(code, 2, "{err}");
+    let least: f64 = err
+        .split("fill at least ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("{err}"));
+    // ... and one that passes that bound but is lower than the fill made is refused once
+    // the fill is made, before anything is written (`compact` checks that no output
+    // directory is left).
+    let (code, err) = compact(
+        dir.path(),
+        &GOOD.replace(
+            "radius_m = 0.3e-3",
+            &format!("radius_m = 0.3e-3\nheight_m = {:e}", 1.001 * least),
+        ),
+        &[],
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("die.height_m") && err.contains("below the loose fill"),
+        "{err}"
+    );
 }

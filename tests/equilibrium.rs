@@ -57,6 +57,7 @@ fn a_compressed_column_relaxes_below_the_threshold_and_carries_its_weight() {
         drag_rate_per_s: 0.0,
         check_steps: 20,
         max_steps: 1_000_000,
+        max_speed_m_per_s: None,
     };
     let r = relax(&mut engine, &rule).unwrap();
     eprintln!("relaxed: {r:?}");
@@ -91,6 +92,7 @@ fn the_step_cap_is_reported_when_hit() {
         drag_rate_per_s: 0.0,
         check_steps: 7,
         max_steps: 10,
+        max_speed_m_per_s: None,
     };
     let r = relax(&mut engine, &rule).unwrap();
     assert!(r.capped, "{r:?}");

@@ -262,11 +262,16 @@ fn full_config(distribution: SizeDistributionKind) -> String {
         phi_f: Some(0.9),
         ks_over_k1: Some(0.3),
         damping_ratio: Some(0.1),
-        g0_ns_per_m: Some(1e-5),
+        g0_ns_per_m: None,
     };
+    // A damping ratio or a G0, never both: one material each.
     let mut mine = tabletdem::config::presets::preset("CCS").unwrap().to_spec();
     mine.name = "M".into();
-    mine.contact = Some(overrides.clone());
+    mine.contact = Some(tabletdem::config::ContactOverride {
+        damping_ratio: None,
+        g0_ns_per_m: Some(1e-5),
+        ..overrides.clone()
+    });
     cfg.materials = vec![
         tabletdem::config::MaterialSpec {
             name: "PH101".into(),
@@ -714,7 +719,10 @@ fn time_steps_and_output_intervals_that_would_never_end_are_refused() {
         "mass_scaling = 100\n",
         "mass_scaling = 1e300\n",
     ));
-    assert!(e.contains("numerics.dt_s") && e.contains("below"), "{e}");
+    assert!(
+        e.contains("numerics.mass_scaling = 1e300") && e.contains("quasi-static"),
+        "{e}"
+    );
     // An output interval past the ejection's longest time: the ejection ends only at an
     // output, so the run would go on for the whole interval.
     let e = invalid_field(&quickstart_with(
@@ -725,5 +733,122 @@ fn time_steps_and_output_intervals_that_would_never_end_are_refused() {
     assert!(
         e.contains("numerics.output_interval_s") && e.contains("compaction.ejection_max_time_s"),
         "{e}"
+    );
+}
+
+#[test]
+fn settings_that_leave_the_physics_are_refused_with_a_limit_from_it() {
+    // A die lower than any settled fill (random close packing, solid fraction 0.64).
+    for h in ["3e-4", "1e-6"] {
+        let e = invalid_field(&quickstart_with(
+            "die",
+            "height_m = 3e-3",
+            &format!("height_m = {h}"),
+        ));
+        assert!(
+            e.contains("die.height_m") && e.contains("random close packing"),
+            "{e}"
+        );
+    }
+    // A mass scaling or a punch speed that makes the compaction dynamic: the punch may
+    // advance at most a quarter of the smallest diameter in one contact time.
+    let e = invalid_field(&quickstart_with(
+        "numerics",
+        "mass_scaling = 100\n",
+        "mass_scaling = 1e8\n",
+    ));
+    assert!(
+        e.contains("numerics.mass_scaling = 1e8") && e.contains("numerics.mass_scaling ≤"),
+        "{e}"
+    );
+    let e = invalid_field(&quickstart_with(
+        "compaction",
+        "mean_speed_m_per_s = 0.25",
+        "mean_speed_m_per_s = 1e6",
+    ));
+    assert!(
+        e.contains("compaction.mean_speed_m_per_s = 1e6")
+            && e.contains("compaction.mean_speed_m_per_s ≤"),
+        "{e}"
+    );
+    // The quick-start itself advances 0.013 of it (and mass scaling 10⁴, 0.13, stays valid).
+    let s = Config::quickstart().validate().unwrap();
+    let advance =
+        tabletdem::config::punch_advance_per_tc(&s.config.compaction, &s.materials, s.tc_s);
+    assert!((0.005..0.02).contains(&advance), "{advance}");
+    let text = quickstart_with("numerics", "mass_scaling = 100\n", "mass_scaling = 1e4\n");
+    Config::from_toml(&text, "t").unwrap().validate().unwrap();
+    // A target pressure past the planned stroke's estimate, before anything is packed.
+    for (p, shown) in [("1e9", "1e9"), ("1e4", "10000")] {
+        let e = invalid_field(&quickstart_with(
+            "compaction",
+            "target_pressure_mpa = 105",
+            &format!("target_pressure_mpa = {p}"),
+        ));
+        assert!(
+            e.contains(&format!("compaction.target_pressure_mpa = {shown}"))
+                && e.contains("stroke_end_over_dense_height"),
+            "{e}"
+        );
+    }
+    // The estimate itself: Love's formula, Z = 12, at s = 0.3 of the dense height,
+    // (12/π)·(1/0.3)·(1 − 0.3^⅓)·kp/d50, by hand for the quick-start's PH101.
+    let m = &s.materials[0];
+    let by_hand =
+        12.0 / std::f64::consts::PI / 0.3 * (1.0 - 0.3f64.cbrt()) * m.contact.kp / m.d50_m;
+    let est = tabletdem::config::stroke_end_pressure_pa(0.3, &s.materials);
+    assert!(
+        (est / by_hand - 1.0).abs() < 1e-12,
+        "{est} against {by_hand}"
+    );
+    assert!(
+        est > 10.0 * 387e6,
+        "far above the article's highest target: {est}"
+    );
+    let e = invalid_field(&quickstart_with(
+        "compaction",
+        "target_pressure_mpa = 105",
+        "target_pressure_mpa = 105\nstroke_end_over_dense_height = 0",
+    ));
+    assert!(
+        e.contains("compaction.stroke_end_over_dense_height = 0"),
+        "{e}"
+    );
+    // A swelling output interval past the run's end.
+    let e = invalid_field(&quickstart_with(
+        "swelling",
+        "output_interval_s = 0.5",
+        "output_interval_s = 50",
+    ));
+    assert!(
+        e.contains("swelling.output_interval_s = 50") && e.contains("swelling.end_time_s"),
+        "{e}"
+    );
+    // A damping ratio and a G0 together, in [contact] and in a material's own table.
+    let e = invalid_field(&format!(
+        "{QUICKSTART}\n[contact]\ndamping_ratio = 0.1\ng0_ns_per_m = 1e-4\n"
+    ));
+    assert!(
+        e.contains("contact.g0_ns_per_m") && e.contains("contact.damping_ratio = 0.1"),
+        "{e}"
+    );
+    let text = quickstart_with("formulation", r#"material = "PH101""#, r#"material = "M""#);
+    let e = invalid_field(&format!(
+        "{text}\n[[materials]]\nname = \"M\"\npreset = \"PH101\"\n\
+         contact = {{ damping_ratio = 0.1, g0_ns_per_m = 1e-4 }}\n"
+    ));
+    assert!(e.contains("materials[M].contact.g0_ns_per_m"), "{e}");
+    // A material's own damping replaces [contact]'s whole: its ratio against a G0 given
+    // for all is no conflict, and the ratio is what the material gets.
+    let text = format!(
+        "{text}\n[contact]\ng0_ns_per_m = 1e-4\n[[materials]]\nname = \"M\"\n\
+         preset = \"PH101\"\ncontact = {{ damping_ratio = 0.05 }}\n"
+    );
+    let own = Config::from_toml(&text, "t").unwrap().validate().unwrap();
+    assert!(
+        (own.materials[0].contact.g0 / s.materials[0].contact.g0 - 1.0).abs() < 1e-12,
+        "{} against {}",
+        own.materials[0].contact.g0,
+        s.materials[0].contact.g0
     );
 }

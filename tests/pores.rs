@@ -175,7 +175,7 @@ fn analyze_refuses_bad_targets_with_one_line() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("snapshots"));
     // Snapshots of two different tablets in one run directory.
     std::fs::create_dir(d.join("run/snapshots")).unwrap();
-    let sphere = |k: usize| format!("{k},{}e-5,0,1e-5,1e-5,A\n", 2 * k);
+    let sphere = |k: usize| format!("{k},{}e-5,0,1e-5,1e-5,PH101\n", 2 * k);
     let two: String = (0..2).map(sphere).collect();
     let three: String = (0..3).map(sphere).collect();
     std::fs::write(
@@ -208,6 +208,36 @@ fn analyze_refuses_bad_targets_with_one_line() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("line 2") && err.contains("time_s"), "{err}");
     assert!(!d.join("bad-analysis").exists());
+    // What a run refuses in a tablet, analyze refuses too, writing nothing: coincident
+    // centres (one sphere inside another), a material that is no preset (with no config),
+    // a radius of 0.
+    for (name, rows, want) in [
+        (
+            "same.csv",
+            "0,0,0,1e-5,1e-5,PH101\n1,0,0,1e-5,1e-5,PH101\n",
+            "overlap",
+        ),
+        (
+            "unknown.csv",
+            "0,0,0,1e-5,1e-5,PH101\n1,2e-5,0,1e-5,1e-5,Unobtainium\n",
+            "Unobtainium",
+        ),
+        (
+            "flat.csv",
+            "0,0,0,1e-5,1e-5,PH101\n1,2e-5,0,1e-5,0,PH101\n",
+            "greater than 0",
+        ),
+    ] {
+        let f = d.join(name);
+        std::fs::write(&f, format!("id,x,y,z,r,material\n{rows}")).unwrap();
+        let o = run(&["analyze", f.to_str().unwrap(), "--backend", "cpu"]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(want) && err.contains(name), "{name}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        let stem = name.trim_end_matches(".csv");
+        assert!(!d.join(format!("{stem}-analysis")).exists(), "{name}");
+    }
     // Bad [analysis] settings are config errors naming the field.
     let cfg = d.join("c.toml");
     std::fs::write(

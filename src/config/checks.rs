@@ -21,10 +21,7 @@ impl Config {
         non_negative("contact.kc_over_k1", c.kc_over_k1)?;
         in_range("contact.phi_f", c.phi_f, 0.0, 1.0)?;
         non_negative("contact.ks_over_k1", c.ks_over_k1)?;
-        non_negative("contact.damping_ratio", c.damping_ratio)?;
-        if let Some(g) = c.g0_ns_per_m {
-            non_negative("contact.g0_ns_per_m", g)?;
-        }
+        damping("contact", c.damping_ratio, c.g0_ns_per_m)?;
         in_range_open_top("contact.local_damping", c.local_damping, 0.0, 1.0)?;
         if let Some(a) = c.wall_friction_angle_rad {
             friction_angle("contact.wall_friction_angle_rad", a)?;
@@ -107,6 +104,12 @@ impl Config {
             ));
         }
         positive("compaction.settled_speed_m_per_s", k.settled_speed_m_per_s)?;
+        in_range_open(
+            "compaction.stroke_end_over_dense_height",
+            k.stroke_end_over_dense_height,
+            0.0,
+            1.0,
+        )?;
 
         let n = &self.numerics;
         positive("numerics.dt_s", n.dt_s)?;
@@ -200,6 +203,28 @@ fn run_name(name: &str) -> Result<()> {
             Err(Error::invalid("name", format!("{shown:?}"), allowed))
         }
     }
+}
+
+/// The damping of one `[contact]` table (`table` names it): a damping ratio or a G0, each
+/// finite and ≥ 0, never both (one would silently win).
+pub(super) fn damping(table: &str, zeta: Option<f64>, g0: Option<f64>) -> Result<()> {
+    if let Some(z) = zeta {
+        non_negative(&format!("{table}.damping_ratio"), z)?;
+    }
+    if let Some(g) = g0 {
+        non_negative(&format!("{table}.g0_ns_per_m"), g)?;
+        if let Some(z) = zeta {
+            return Err(Error::invalid(
+                format!("{table}.g0_ns_per_m"),
+                g,
+                format!(
+                    "is given with {table}.damping_ratio = {z}: G0 is either given or \
+                     derived from the damping ratio, so give one of the two"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 pub(super) fn positive(field: &str, v: f64) -> Result<()> {

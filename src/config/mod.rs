@@ -16,7 +16,10 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 
-pub use resolve::tablet_particles;
+pub use resolve::{
+    punch_advance_per_tc, stroke_end_pressure_pa, tablet_particles, DENSEST_FILL,
+    MAX_PUNCH_ADVANCE_PER_TC,
+};
 pub use types::*;
 
 /// The quick-start configuration embedded in the binary (`tabletdem run` with no config).
@@ -188,7 +191,7 @@ mod tests {
         let s = Config::quickstart().validate().unwrap();
         let m = &s.materials[0];
         let m50 = m.sphere_mass(m.d50_m);
-        let zeta = s.config.contact.damping_ratio;
+        let zeta = DEFAULT_DAMPING_RATIO;
         let want = 2.0 * zeta * (m.contact.k1 * m50 / 2.0).sqrt();
         assert!((m.contact.g0 / want - 1.0).abs() < 1e-12);
     }

@@ -32,6 +32,9 @@ impl Config {
             m_min_kg: m_min,
             tc_s: tc,
         } = self.resolve_to_critical_step()?;
+        self.check_quasi_static(&materials, tc)?;
+        self.check_reachable_pressure(&materials)?;
+        self.check_die_holds_fill(&materials, &counts)?;
         if n.dt_s < DT_MIN_FRACTION * tc {
             return Err(Error::invalid(
                 "numerics.dt_s",
@@ -69,6 +72,95 @@ impl Config {
             dt_check,
             swelling,
         })
+    }
+
+    /// Refuses a punch that is not quasi-static: at its peak speed it may advance at most
+    /// [`MAX_PUNCH_ADVANCE_PER_TC`] of the smallest sphere's diameter in one critical time
+    /// step tc (which grows as √(mass scaling)). The converged settings of
+    /// docs/validation.md advance 0.013 (0.25 m/s, mass scaling 100) and 0.0013 (no mass
+    /// scaling) of it.
+    fn check_quasi_static(&self, materials: &[Material], tc: f64) -> Result<()> {
+        let (k, n) = (&self.compaction, &self.numerics);
+        let advance = punch_advance_per_tc(k, materials, tc);
+        if advance <= MAX_PUNCH_ADVANCE_PER_TC {
+            return Ok(());
+        }
+        let speed = k.mean_speed_m_per_s * MAX_PUNCH_ADVANCE_PER_TC / advance;
+        let scaling = n.mass_scaling * (MAX_PUNCH_ADVANCE_PER_TC / advance).powi(2);
+        // Blame the mass scaling where a smaller one (≥ 1) would do, else the speed.
+        let (field, value, remedy) = if n.mass_scaling > 1.0 && scaling >= 1.0 {
+            (
+                "numerics.mass_scaling",
+                n.mass_scaling,
+                format!("use numerics.mass_scaling ≤ {scaling:.3e}"),
+            )
+        } else {
+            (
+                "compaction.mean_speed_m_per_s",
+                k.mean_speed_m_per_s,
+                format!("use compaction.mean_speed_m_per_s ≤ {speed:.3e}"),
+            )
+        };
+        Err(Error::invalid(
+            field,
+            crate::error::number(value),
+            format!(
+                "makes the compaction dynamic: at its peak the punch advances {advance:.3e} \
+                 smallest diameters in one contact time (tc = {tc:.3e} s at mass scaling \
+                 {}), at most {MAX_PUNCH_ADVANCE_PER_TC} keeps it quasi-static: {remedy}",
+                crate::error::number(n.mass_scaling)
+            ),
+        ))
+    }
+
+    /// Refuses a target pressure above what the planned stroke can give, estimated by
+    /// Love's formula p = φ·Z·F/(π·d²) at the stroke's end: the spheres' volume squeezed
+    /// into s = `stroke_end_over_dense_height` of itself (φ = 1/s), every sphere with
+    /// Z = 12 contacts overlapping by d·(1 − s^⅓) on the plastic stiffness kp (the stiffest
+    /// branch), d the median diameter — an estimate far above any real tablet's pressure
+    /// (7.6 GPa for the quick-start), so that only a target no stroke reaches is refused.
+    fn check_reachable_pressure(&self, materials: &[Material]) -> Result<()> {
+        let k = &self.compaction;
+        let reachable = stroke_end_pressure_pa(k.stroke_end_over_dense_height, materials);
+        if k.target_pressure_mpa * 1e6 <= reachable {
+            return Ok(());
+        }
+        Err(Error::invalid(
+            "compaction.target_pressure_mpa",
+            crate::error::number(k.target_pressure_mpa),
+            format!(
+                "is more than the planned stroke can reach: at most about {:.0} MPa at its \
+                 end (compaction.stroke_end_over_dense_height = {}; a smaller value plans a \
+                 longer stroke)",
+                reachable / 1e6,
+                k.stroke_end_over_dense_height
+            ),
+        ))
+    }
+
+    /// Refuses a die too short for the loose fill: a settled fill is never denser than a
+    /// random close packing (solid fraction [`DENSEST_FILL`]), so the die must be at least
+    /// the spheres' volume / (π·R²·0.64) high. (The packing's own fill is checked against
+    /// it once made: [`crate::protocol::run`].)
+    fn check_die_holds_fill(&self, materials: &[Material], counts: &[u64]) -> Result<()> {
+        let d = &self.die;
+        let volume: f64 = materials
+            .iter()
+            .zip(counts)
+            .map(|(m, &c)| c as f64 * m.size.mean_volume_m3())
+            .sum();
+        let least = volume / (std::f64::consts::PI * d.radius_m * d.radius_m * DENSEST_FILL);
+        if d.height_m >= least {
+            return Ok(());
+        }
+        Err(Error::invalid(
+            "die.height_m",
+            d.height_m,
+            format!(
+                "cannot hold the fill: the spheres fill at least {least:.3e} m of the die \
+                 even at a random close packing (solid fraction {DENSEST_FILL})"
+            ),
+        ))
     }
 
     /// The critical time step of a config whose fields [`Config::check_fields`] accepted,
@@ -255,8 +347,14 @@ impl Config {
         in_range(&f("contact.phi_f"), phi_f, 0.0, 1.0)?;
         let ks_over = o.ks_over_k1.unwrap_or(c.ks_over_k1);
         non_negative(&f("contact.ks_over_k1"), ks_over)?;
-        let zeta = o.damping_ratio.unwrap_or(c.damping_ratio);
-        non_negative(&f("contact.damping_ratio"), zeta)?;
+        // A material's own damping (a ratio or a G0) replaces the [contact] one whole.
+        let (zeta, g0_ns_per_m) = if o.damping_ratio.is_some() || o.g0_ns_per_m.is_some() {
+            damping(&f("contact"), o.damping_ratio, o.g0_ns_per_m)?;
+            (o.damping_ratio, o.g0_ns_per_m)
+        } else {
+            (c.damping_ratio, c.g0_ns_per_m)
+        };
+        let zeta = zeta.unwrap_or(DEFAULT_DAMPING_RATIO);
         let d_m = 1e-6;
         let size = SizeModel::new(
             self.sizes.distribution,
@@ -266,10 +364,6 @@ impl Config {
             d10 * d_m * self.sizes.tail_min_over_d10,
             d90 * d_m * self.sizes.tail_max_over_d90,
         );
-        let g0_ns_per_m = o.g0_ns_per_m.or(c.g0_ns_per_m);
-        if let Some(g) = g0_ns_per_m {
-            non_negative(&f("contact.g0_ns_per_m"), g)?;
-        }
         let ratios = ContactRatios {
             kc_over_k1: kc_over,
             phi_f,
@@ -501,4 +595,37 @@ fn mass_fraction_counts(
     let big = (0..counts.len()).max_by_key(|&i| counts[i]).unwrap_or(0);
     counts[big] = (counts[big] + total).saturating_sub(assigned);
     Ok(counts)
+}
+
+/// Most of the smallest sphere's diameter that the punch may advance in one critical time
+/// step at its peak speed (a Mach number v·tc/(π·d) of ~0.08): beyond it the punch loads
+/// the contacts faster than they respond.
+pub const MAX_PUNCH_ADVANCE_PER_TC: f64 = 0.25;
+
+/// The densest settled fill (random close packing's solid fraction).
+pub const DENSEST_FILL: f64 = 0.64;
+
+/// How far the punch advances at its peak speed in one critical time step `tc`, in
+/// diameters of the smallest sphere.
+pub fn punch_advance_per_tc(k: &CompactionSpec, materials: &[Material], tc: f64) -> f64 {
+    let peak = match k.profile {
+        SpeedProfile::Sinusoidal => 0.5 * std::f64::consts::PI,
+        SpeedProfile::Constant => 1.0,
+    } * k.mean_speed_m_per_s;
+    let d_min = materials
+        .iter()
+        .map(|m| m.size.d_min_m())
+        .fold(f64::INFINITY, f64::min);
+    peak * tc / d_min
+}
+
+/// The estimate of [`Config::check_reachable_pressure`] (Pa): Love's formula at the end of a
+/// stroke to `s` of the dense height, Z = 12, kp/d50 of the stiffest material.
+pub fn stroke_end_pressure_pa(s: f64, materials: &[Material]) -> f64 {
+    const Z: f64 = 12.0;
+    let stiffest = materials
+        .iter()
+        .map(|m| m.contact.kp / m.d50_m)
+        .fold(0.0, f64::max);
+    Z / std::f64::consts::PI * (1.0 / s) * (1.0 - s.cbrt()) * stiffest
 }

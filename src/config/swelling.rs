@@ -162,11 +162,21 @@ impl Config {
                         ),
                     ));
                 }
+                if let Some(v) = sw.relax_max_speed_m_per_s {
+                    if !(v.is_finite() && v > 0.0) {
+                        return Err(Error::invalid(
+                            "swelling.relax_max_speed_m_per_s",
+                            v,
+                            "a finite speed > 0 (m/s), or leave it out",
+                        ));
+                    }
+                }
                 Coupling::Equilibrium(Relaxation {
                     unbalanced_force: sw.relax_unbalanced_force,
                     drag_rate_per_s: drag,
                     check_steps: sw.relax_check_steps,
                     max_steps: sw.relax_max_steps,
+                    max_speed_m_per_s: sw.relax_max_speed_m_per_s,
                 })
             }
             CouplingKind::TimeScaled => {
@@ -199,6 +209,17 @@ impl Config {
                 Coupling::TimeScaled { steps_per_update }
             }
         };
+        if sw.output_interval_s > sw.end_time_s {
+            return Err(Error::invalid(
+                "swelling.output_interval_s",
+                sw.output_interval_s,
+                format!(
+                    "must be at most swelling.end_time_s = {} (the run would have no output \
+                     before its end)",
+                    sw.end_time_s
+                ),
+            ));
+        }
         let ratio = sw.output_interval_s / sw.update_interval_s;
         let updates_per_output = ratio.round() as u64;
         if updates_per_output < 1 || (ratio - updates_per_output as f64).abs() > 1e-6 * ratio {

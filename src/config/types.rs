@@ -181,9 +181,11 @@ pub struct ContactSpec {
     pub kc_over_k1: f64,
     pub phi_f: f64,
     pub ks_over_k1: f64,
-    /// Normal damping ratio on the median pair of each material, giving G0.
-    pub damping_ratio: f64,
-    /// Explicit G0 (N·s/m), overriding `damping_ratio`.
+    /// Normal damping ratio on the median pair of each material, giving G0; unset:
+    /// [`DEFAULT_DAMPING_RATIO`]. Give it or `g0_ns_per_m`, not both.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub damping_ratio: Option<f64>,
+    /// Explicit G0 (N·s/m), instead of `damping_ratio`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub g0_ns_per_m: Option<f64>,
     /// Cundall local damping coefficient.
@@ -203,7 +205,7 @@ impl Default for ContactSpec {
             kc_over_k1: 0.1,
             phi_f: 0.999,
             ks_over_k1: 0.2,
-            damping_ratio: 0.05,
+            damping_ratio: None,
             g0_ns_per_m: None,
             local_damping: 0.2,
             wall_law: WallLaw::Elastic,
@@ -411,6 +413,11 @@ pub struct SwellingSpec {
     /// Equilibrium coupling: at most this many steps after one update (the article's 10⁵
     /// steps of one update); every update that reaches it is counted in the outputs.
     pub relax_max_steps: u64,
+    /// Equilibrium coupling: also require that no particle moves faster than this (m/s)
+    /// before a relaxation counts as ended (a tablet at rest, not in a slow creep that the
+    /// force ratio alone lets through). Unset: the force ratio alone decides.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub relax_max_speed_m_per_s: Option<f64>,
 }
 
 /// The coupling of the swelling clock and the mechanics (SPEC §9.1).
@@ -441,9 +448,13 @@ impl Default for SwellingSpec {
             relax_drag_rate_per_s: None,
             relax_check_steps: DEFAULT_RELAX_CHECK_STEPS,
             relax_max_steps: DEFAULT_RELAX_MAX_STEPS,
+            relax_max_speed_m_per_s: None,
         }
     }
 }
+
+/// The normal damping ratio on the median pair where neither it nor G0 is given (SPEC §4).
+pub const DEFAULT_DAMPING_RATIO: f64 = 0.05;
 
 /// The equilibrium coupling's default threshold on Σ|net force| / Σ|contact force|, from
 /// the convergence study of docs/validation.md ("Disintegration scalings").
@@ -478,6 +489,8 @@ pub struct Relaxation {
     pub drag_rate_per_s: f64,
     pub check_steps: u64,
     pub max_steps: u64,
+    /// Relaxed only once no particle is faster than this (m/s); `None`: no bound.
+    pub max_speed_m_per_s: Option<f64>,
 }
 
 impl Coupling {

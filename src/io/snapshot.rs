@@ -99,6 +99,12 @@ pub fn write_snapshot(path: &Path, s: &Snapshot, material_names: &[String]) -> R
 
 /// Parses a snapshot or a plain packing; `origin` names it in errors. Ids must run 0..n.
 pub fn parse_snapshot(text: &str, origin: &str) -> Result<Snapshot> {
+    parse_snapshot_checked(text, origin).map(|(s, _)| s)
+}
+
+/// [`parse_snapshot`], with the spheres as read (ids, material names) for the checks a run
+/// makes of an imported packing.
+pub fn parse_snapshot_checked(text: &str, origin: &str) -> Result<(Snapshot, Vec<PackedSphere>)> {
     let err = |message: String| Error::Packing {
         path: origin.to_string(),
         message,
@@ -212,23 +218,31 @@ pub fn parse_snapshot(text: &str, origin: &str) -> Result<Snapshot> {
             top - base
         )));
     }
-    Ok(Snapshot {
-        time_s: meta[0].unwrap_or(0.0),
-        pos,
-        radius,
-        material,
-        base_z_m: base,
-        top_z_m: top,
-        radius_m,
-        front_z_m: meta[4],
-        front_depth_m: meta[5].unwrap_or(0.0),
-    })
+    Ok((
+        Snapshot {
+            time_s: meta[0].unwrap_or(0.0),
+            pos,
+            radius,
+            material,
+            base_z_m: base,
+            top_z_m: top,
+            radius_m,
+            front_z_m: meta[4],
+            front_depth_m: meta[5].unwrap_or(0.0),
+        },
+        spheres,
+    ))
 }
 
 /// Reads a snapshot or packing file.
 pub fn read_snapshot(path: &Path) -> Result<Snapshot> {
+    read_snapshot_checked(path).map(|(s, _)| s)
+}
+
+/// Reads a snapshot or packing file with its spheres as read ([`parse_snapshot_checked`]).
+pub fn read_snapshot_checked(path: &Path) -> Result<(Snapshot, Vec<PackedSphere>)> {
     let text = super::read_text(path, "read snapshot")?;
-    parse_snapshot(&text, &path.display().to_string())
+    parse_snapshot_checked(&text, &path.display().to_string())
 }
 
 #[cfg(test)]

@@ -7,14 +7,16 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::analysis::study::{AnalysisSpec, PoreStudy};
-use crate::config::Config;
+use crate::config::{Config, Setup};
 use crate::engine::{Backend, Device};
 use crate::error::{Error, Result};
+use crate::io::packing::PackedSphere;
 use crate::io::pores::{write_pore_study, PsdTime};
 use crate::io::snapshot::Snapshot;
-use crate::io::snapshot::{read_snapshot, write_snapshot};
+use crate::io::snapshot::{read_snapshot_checked, write_snapshot};
 use crate::io::{check_output_dir, prepare_output_dir, write_json};
 use crate::protocol::disintegration::{maps_on, SwellOutcome};
+use crate::protocol::packing::{check_geometry, Placement};
 
 /// Directory of the snapshots in a run directory.
 pub const SNAPSHOT_DIR: &str = "snapshots";
@@ -149,21 +151,29 @@ pub fn analyze(opts: &AnalyzeOptions) -> Result<AnalyzeSummary> {
             "must be a run directory or a snapshot/packing CSV file",
         ));
     };
-    let (spec, voxel) = match opts.config.as_ref().or(run_config.as_ref()) {
-        Some(path) => {
-            let setup = Config::from_file(path)?.validate()?;
-            let cfg = setup.config;
-            (cfg.analysis, cfg.numerics.porosity_voxel_m)
-        }
+    let setup = match opts.config.as_ref().or(run_config.as_ref()) {
+        Some(path) => Some(Config::from_file(path)?.validate()?),
+        None => None,
+    };
+    let (spec, voxel) = match &setup {
+        Some(setup) => (
+            setup.config.analysis.clone(),
+            setup.config.numerics.porosity_voxel_m,
+        ),
         None => (
             AnalysisSpec::default(),
             crate::config::NumericsSpec::default().porosity_voxel_m,
         ),
     };
-    // Read everything before writing anything.
+    // Read (and check, as a run checks an imported tablet) everything before writing
+    // anything.
     let mut read: Vec<(PathBuf, Snapshot)> = files
         .iter()
-        .map(|f| read_snapshot(f).map(|s| (f.clone(), s)))
+        .map(|f| {
+            let (snapshot, spheres) = read_snapshot_checked(f)?;
+            check_spheres(&spheres, setup.as_ref(), &f.display().to_string())?;
+            Ok((f.clone(), snapshot))
+        })
         .collect::<Result<_>>()?;
     read.sort_by(|a, b| a.1.time_s.total_cmp(&b.1.time_s));
     if let Some((f, s)) = read
@@ -218,4 +228,49 @@ pub fn analyze(opts: &AnalyzeOptions) -> Result<AnalyzeSummary> {
     };
     write_json(&output.join("analysis.json"), &summary)?;
     Ok(summary)
+}
+
+/// What a run refuses in an imported tablet ([`from_packed`](crate::protocol::packing::from_packed)
+/// with the tablet on its punch), refused here too: radii ≤ 0, a material that is not the
+/// config's (with no config: not a preset), spheres far from the others, one sphere inside
+/// another (coincident centres).
+fn check_spheres(spheres: &[PackedSphere], setup: Option<&Setup>, origin: &str) -> Result<()> {
+    let err = |message: String| Error::Packing {
+        path: origin.to_string(),
+        message,
+    };
+    for s in spheres {
+        if !(s.radius_m > 0.0) {
+            return Err(err(format!(
+                "sphere id {}: r = {:e} m: the radius must be greater than 0",
+                s.id, s.radius_m
+            )));
+        }
+        let known = match setup {
+            Some(setup) => setup.materials.iter().any(|m| m.name == s.material),
+            None => crate::config::presets::preset(&s.material).is_some(),
+        };
+        if !known {
+            let allowed: Vec<&str> = match setup {
+                Some(setup) => setup.materials.iter().map(|m| m.name.as_str()).collect(),
+                None => crate::config::presets::PRESETS
+                    .iter()
+                    .map(|p| p.name)
+                    .collect(),
+            };
+            return Err(err(format!(
+                "sphere id {}: material = {:?}: must be one of {} ({}; --config names \
+                 another formulation)",
+                s.id,
+                s.material,
+                if setup.is_some() {
+                    "the config's"
+                } else {
+                    "the presets"
+                },
+                allowed.join(", ")
+            )));
+        }
+    }
+    check_geometry(spheres, Placement::OnPunch, origin)
 }

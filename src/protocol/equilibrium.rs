@@ -30,7 +30,11 @@ pub fn relax(engine: &mut Engine<'_>, r: &Relaxation) -> Result<Relaxed> {
         advance_exactly(engine, n)?;
         steps += n;
         let unbalanced_force = engine.force_balance()?.ratio();
-        let relaxed = unbalanced_force <= r.unbalanced_force;
+        let relaxed = unbalanced_force <= r.unbalanced_force
+            && match r.max_speed_m_per_s {
+                Some(v) => fastest_speed(engine)? <= v,
+                None => true,
+            };
         if relaxed || steps >= r.max_steps {
             return Ok(Relaxed {
                 steps,
@@ -39,6 +43,16 @@ pub fn relax(engine: &mut Engine<'_>, r: &Relaxation) -> Result<Relaxed> {
             });
         }
     }
+}
+
+/// The speed of the fastest particle (m/s), read back from the engine.
+pub fn fastest_speed(engine: &mut Engine<'_>) -> Result<f64> {
+    let sim = engine.sync()?;
+    Ok(sim
+        .particles
+        .vel
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.length())))
 }
 
 /// Runs exactly `steps` steps (no control stage runs in the disintegration, so nothing may

@@ -372,17 +372,29 @@ pub fn from_packed(
             )));
         }
     }
-    check_span(spheres, &particles, origin)?;
+    check_geometry(spheres, placement, origin)?;
+    Ok(particles)
+}
+
+/// The geometry a packing must have wherever it is read (a run's import and `analyze`):
+/// no sphere far from the others ([`MAX_SPAN_DIAMETERS`]), no two overlapping beyond what
+/// `placement` allows (20% of the smaller radius in a loose packing, the smaller diameter —
+/// one sphere inside the other, coincident centres included — in a tablet). Positions and
+/// radii are taken as already finite.
+pub fn check_geometry(spheres: &[PackedSphere], placement: Placement, origin: &str) -> Result<()> {
+    let pos: Vec<DVec3> = spheres.iter().map(|s| s.pos).collect();
+    let radius: Vec<f64> = spheres.iter().map(|s| s.radius_m).collect();
+    check_span(spheres, &pos, &radius, origin)?;
     // Overlaps beyond 20% of the smaller radius mean a broken loose packing; in a compacted
     // tablet (plastic overlaps may approach R*), only a sphere wholly inside another.
     let (limit, what) = match placement {
         Placement::InDie => (0.2, "20% of the smaller radius: not a loose packing"),
         Placement::OnPunch => (2.0, "the smaller diameter (one sphere inside another)"),
     };
-    let r_max = particles.radius.iter().copied().fold(0.0, f64::max);
-    let grid = bin(&particles.pos, 2.0 * r_max);
-    for i in 0..particles.len() {
-        let c = grid.coords(particles.pos[i]);
+    let r_max = radius.iter().copied().fold(0.0, f64::max);
+    let grid = bin(&pos, 2.0 * r_max);
+    for i in 0..pos.len() {
+        let c = grid.coords(pos[i]);
         for dz in -1..=1 {
             for dy in -1..=1 {
                 for dx in -1..=1 {
@@ -395,20 +407,22 @@ pub fn from_packed(
                         if j <= i {
                             continue;
                         }
-                        let overlap = particles.radius[i] + particles.radius[j]
-                            - (particles.pos[j] - particles.pos[i]).length();
-                        if overlap > limit * particles.radius[i].min(particles.radius[j]) {
-                            return Err(err(format!(
-                                "spheres {} and {} overlap by {overlap:e} m, more than {what}",
-                                spheres[i].id, spheres[j].id
-                            )));
+                        let overlap = radius[i] + radius[j] - (pos[j] - pos[i]).length();
+                        if overlap >= limit * radius[i].min(radius[j]) {
+                            return Err(Error::Packing {
+                                path: origin.to_string(),
+                                message: format!(
+                                    "spheres {} and {} overlap by {overlap:e} m, more than {what}",
+                                    spheres[i].id, spheres[j].id
+                                ),
+                            });
                         }
                     }
                 }
             }
         }
     }
-    Ok(particles)
+    Ok(())
 }
 
 /// Most largest-sphere diameters that a packing may span along an axis: a cell grid of the
@@ -419,22 +433,21 @@ pub const MAX_SPAN_DIAMETERS: f64 = 1e5;
 /// Refuses spheres so far from the others that the packing spans more than
 /// [`MAX_SPAN_DIAMETERS`] largest diameters along an axis, naming the sphere farthest from
 /// the median along that axis.
-fn check_span(spheres: &[PackedSphere], particles: &Particles, origin: &str) -> Result<()> {
-    let d_max = 2.0 * particles.radius.iter().copied().fold(0.0, f64::max);
+fn check_span(spheres: &[PackedSphere], pos: &[DVec3], radius: &[f64], origin: &str) -> Result<()> {
+    let d_max = 2.0 * radius.iter().copied().fold(0.0, f64::max);
     for axis in 0..3 {
-        let coord = |i: usize| particles.pos[i][axis];
-        let (lo, hi) = (0..particles.len())
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
-                (lo.min(coord(i)), hi.max(coord(i)))
-            });
+        let coord = |i: usize| pos[i][axis];
+        let (lo, hi) = (0..pos.len()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), i| {
+            (lo.min(coord(i)), hi.max(coord(i)))
+        });
         let span = hi - lo;
         if span <= MAX_SPAN_DIAMETERS * d_max {
             continue;
         }
-        let mut sorted: Vec<f64> = (0..particles.len()).map(coord).collect();
+        let mut sorted: Vec<f64> = (0..pos.len()).map(coord).collect();
         sorted.sort_by(f64::total_cmp);
         let median = sorted[sorted.len() / 2];
-        let far = (0..particles.len())
+        let far = (0..pos.len())
             .max_by(|&a, &b| {
                 (coord(a) - median)
                     .abs()

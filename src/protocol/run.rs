@@ -54,9 +54,47 @@ pub fn named_packing(
         return Ok(None);
     };
     let spheres = read_packing(path)?;
-    let particles = from_packed(&spheres, setup, &path.display().to_string(), placement)?;
+    let origin = path.display().to_string();
+    let particles = from_packed(&spheres, setup, &origin, placement)?;
+    for (k, (m, &want)) in setup.materials.iter().zip(&setup.counts).enumerate() {
+        let have = particles
+            .material
+            .iter()
+            .filter(|&&mk| mk as usize == k)
+            .count() as u64;
+        if have != want {
+            return Err(Error::Packing {
+                path: origin,
+                message: format!(
+                    "{have} spheres of {:?}, but the config's formulation has {want}: a \
+                     packing file must be of the config's tablet (set the formulation's counts \
+                     to the file's)",
+                    m.name
+                ),
+            });
+        }
+    }
     let report = measure_packing(&particles, setup.config.die.radius_m);
     Ok(Some((particles, report)))
+}
+
+/// Refuses a loose fill that rises above the die (`die.height_m`): the config's check
+/// ([`DENSEST_FILL`](crate::config::DENSEST_FILL)) holds for any fill, this one for the fill
+/// at hand, before anything is written.
+fn check_die_holds(setup: &Setup, packing: &Particles) -> Result<()> {
+    let top = packing.top_m();
+    let die = setup.config.die.height_m;
+    if top <= die {
+        return Ok(());
+    }
+    Err(Error::invalid(
+        "die.height_m",
+        crate::error::number(die),
+        format!(
+            "is below the loose fill, whose top is at {top:.4e} m: the die must hold it (use \
+             die.height_m ≥ {top:.4e})"
+        ),
+    ))
 }
 
 /// Refuses a tablet whose largest unsplit GPU buffer (the wall contact histories, three
@@ -162,6 +200,9 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         Some(p) => p,
         None => generate_packing(setup, &device, opts.progress)?,
     };
+    if opts.stages != Stages::SwellOnly {
+        check_die_holds(setup, &packing)?;
+    }
     prepare_output_dir(&opts.output, opts.force)?;
     write_packing(
         &opts.output.join("packing.csv"),

@@ -182,13 +182,13 @@ mod tests {
     #[test]
     fn stiff_candidates_get_a_stable_step_and_overrides_are_refused() {
         let mut cfg = Config::quickstart();
-        cfg.numerics.dt_s = 1e-6;
-        cfg.numerics.mass_scaling = 1e4;
+        cfg.numerics.dt_s = 1e-7;
+        cfg.numerics.mass_scaling = 100.0;
         let soft = with_stiffness(&cfg, 500.0, 7_000.0).unwrap();
-        assert_eq!(soft.config.numerics.dt_s, 1e-6);
+        assert_eq!(soft.config.numerics.dt_s, 1e-7);
         let stiff = with_stiffness(&cfg, 1e6, 1.4e7).unwrap();
         let dt = stiff.config.numerics.dt_s;
-        assert!(dt < 1e-6 && (dt - STIFF_DT_OVER_TC * stiff.tc_s).abs() < 1e-18);
+        assert!(dt < 1e-7 && (dt - STIFF_DT_OVER_TC * stiff.tc_s).abs() < 1e-18);
         assert!(!stiff.config.swelling.enabled, "candidates do not swell");
         let mut over = cfg.clone();
         over.materials.push(crate::config::MaterialSpec {
