@@ -240,7 +240,7 @@ fn check_spheres(spheres: &[PackedSphere], setup: Option<&Setup>, origin: &str) 
         message,
     };
     for s in spheres {
-        if !(s.radius_m > 0.0) {
+        if s.radius_m.is_nan() || s.radius_m <= 0.0 {
             return Err(err(format!(
                 "sphere id {}: r = {:e} m: the radius must be greater than 0",
                 s.id, s.radius_m
