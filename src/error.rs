@@ -69,6 +69,20 @@ pub enum Error {
         time_s: f64,
         checkpoint: PathBuf,
     },
+    /// The command stopped on a signal without a new checkpoint (none could be written in
+    /// the grace time): `checkpoint` is the newest one the run has, if any.
+    #[error("stopped by {signal}: {}", match checkpoint {
+        Some(c) => format!(
+            "the newest checkpoint is {}; continue with `tabletdem resume {}`",
+            c.display(),
+            c.display()
+        ),
+        None => "no checkpoint to continue from (nothing was kept; run it again)".to_string(),
+    })]
+    Stopped {
+        signal: &'static str,
+        checkpoint: Option<PathBuf>,
+    },
 }
 
 impl Error {

@@ -10,7 +10,8 @@
 //!   [`engine::cpu`] and the GPU host in [`engine::gpu`];
 //! - [`protocol`]: what drives a run (size sampling, loose packing, die compaction, ejection);
 //! - [`analysis`]: diagnostics that only read the state (voxel porosity, tablet height);
-//! - [`io`]: CSV and JSON outputs, written atomically.
+//! - [`io`]: CSV and JSON outputs, written atomically;
+//! - [`stop`]: the stop request of a signal, which every layer's long loops ask.
 
 pub mod analysis;
 pub mod config;
@@ -19,5 +20,6 @@ pub mod error;
 pub mod io;
 pub mod physics;
 pub mod protocol;
+pub mod stop;
 
 pub use error::{Error, Result};

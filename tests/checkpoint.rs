@@ -597,3 +597,191 @@ fn a_lost_gpu_stops_the_run_cleanly_or_goes_on_on_the_cpu() {
         serde_json::from_slice(&std::fs::read(dir.join("run/summary.json")).unwrap()).unwrap();
     assert!(summary["compaction"]["after_ejection"]["porosity"].is_number());
 }
+
+#[test]
+fn a_checkpoint_of_another_run_is_refused_naming_what_differs() {
+    let (good, _, run) = stopped();
+    let dir = scratch("foreign");
+    // Another run's directory: its identity and config differ from the checkpoint's run.
+    let other = dir.join("other");
+    std::fs::create_dir_all(other.join("checkpoints")).unwrap();
+    let id = std::fs::read_to_string(run.join("run.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&id).unwrap();
+    assert_eq!(v["particles"], 150, "{id}");
+    v["seed"] = 7.into();
+    v["particles"] = 200.into();
+    v["config_hash"] = "0000000000000000".into();
+    std::fs::write(other.join("run.json"), v.to_string()).unwrap();
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(config.contains("target_pressure_mpa = 105"), "{config}");
+    std::fs::write(
+        other.join("config.toml"),
+        config.replace("target_pressure_mpa = 105", "target_pressure_mpa = 90"),
+    )
+    .unwrap();
+    std::fs::write(other.join("checkpoints/checkpoint-000003.tdck"), good).unwrap();
+    let before = files(&other);
+    let out = finish_err(resume(&other));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    for want in [
+        "is of another run",
+        "150 particles (the run directory's: 200)",
+        "seed 1 (the run directory's: 7)",
+        "compaction.target_pressure_mpa",
+    ] {
+        assert!(stderr.contains(want), "{want:?} in {stderr}");
+    }
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert_eq!(files(&other), before, "nothing written");
+    // A run directory that says nothing of its run is no place to resume in.
+    std::fs::remove_file(other.join("run.json")).unwrap();
+    let out = finish_err(resume(&other));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("run.json") && stderr.contains("the run directory that wrote it"),
+        "{stderr}"
+    );
+    // Every checkpoint damaged: each one is named.
+    let damaged = dir.join("damaged/checkpoints");
+    std::fs::create_dir_all(&damaged).unwrap();
+    std::fs::write(damaged.join("checkpoint-000001.tdck"), b"short").unwrap();
+    std::fs::write(
+        damaged.join("checkpoint-000002.tdck"),
+        &good[..good.len() / 2],
+    )
+    .unwrap();
+    let out = finish_err(resume(&dir.join("damaged")));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("none of its 2 checkpoints reads")
+            && stderr.contains("checkpoint-000001.tdck")
+            && stderr.contains("checkpoint-000002.tdck"),
+        "{stderr}"
+    );
+}
+
+/// Seconds between the signal and the end, as the stopped process reports them.
+fn seconds_after_the_signal(stderr: &str) -> f64 {
+    stderr
+        .split(" s after the signal")
+        .next()
+        .and_then(|head| head.rsplit('(').next())
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("no delay reported: {stderr}"))
+}
+
+/// SIGTERM in each stage — the process sends it to itself as the stage starts
+/// (`TABLETDEM_TEST_SIGNAL_AT`) — ends the process with 143 within 2 s of the signal; a
+/// stage that reaches an output within the grace checkpoints there, and `resume` then
+/// gives the uninterrupted run's outputs; the packing (no output directory yet) and the
+/// analysis leave nothing behind.
+#[test]
+fn sigterm_in_every_stage_stops_within_two_seconds_and_resumes_to_the_same_outputs() {
+    for stage in ["packing", "compaction", "ejection", "disintegration"] {
+        let dir = scratch(&format!("signal-{stage}"));
+        let run = dir.join("run");
+        let out = Command::new(BIN)
+            .arg("run")
+            .arg(dir.join("survivor.toml"))
+            .args(["--quiet", "--backend", "cpu", "--output"])
+            .arg(&run)
+            .env("TABLETDEM_TEST_SIGNAL_AT", stage)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(143), "{stage}: {stderr}");
+        let after = seconds_after_the_signal(&stderr);
+        assert!(after < 2.0, "{stage}: {after} s: {stderr}");
+        if stage == "packing" {
+            assert!(!run.exists(), "{stage}: nothing written");
+            assert!(
+                stderr.contains("no checkpoint to continue from"),
+                "{stderr}"
+            );
+            continue;
+        }
+        assert!(
+            stderr.contains("checkpoint written to"),
+            "{stage}: {stderr}"
+        );
+        finish(resume(&run));
+        assert_same_outputs(reference(), &run);
+    }
+    // The pore analysis of a finished run: stopped, no analysis directory written.
+    let dir = scratch("signal-analysis");
+    let out = Command::new(BIN)
+        .arg("analyze")
+        .arg(reference())
+        .args(["--backend", "cpu", "--output"])
+        .arg(dir.join("analysis"))
+        .env("TABLETDEM_TEST_SIGNAL_AT", "analysis")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(143), "analysis: {stderr}");
+    assert!(seconds_after_the_signal(&stderr) < 2.0, "{stderr}");
+    assert!(!dir.join("analysis").exists(), "nothing written");
+}
+
+/// SIGINT exits with 130, the shells' 128 + 2 (SIGTERM: 143, above).
+#[test]
+fn sigint_exits_with_130() {
+    let dir = scratch("sigint");
+    let run = dir.join("run");
+    let mut child = start(&dir);
+    wait_until(&mut child, "a checkpoint", || !checkpoints(&run).is_empty());
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("SIGINT"), "{stderr}");
+}
+
+/// Temporary files under `dir` (`.NAME.tmp-PID`), by path.
+fn temps(dir: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for e in entries {
+            let path = e.unwrap().path();
+            if path.is_dir() {
+                out.extend(temps(&path));
+            } else if path.display().to_string().contains(".tmp-") {
+                out.push(path.display().to_string());
+            }
+        }
+    }
+    out
+}
+
+/// A full disk (the writer hook `TABLETDEM_TEST_DISK_BYTES`: the process gets that many
+/// bytes in all) at every point of a run — the packing file, the first compaction
+/// checkpoint, later outputs — fails the run naming the file, and leaves no temporary file.
+#[test]
+fn a_full_disk_fails_the_run_and_leaves_no_temporary_file() {
+    for bytes in [100u64, 30_000, 300_000, 3_000_000] {
+        let dir = scratch(&format!("disk-{bytes}"));
+        let run = dir.join("run");
+        let out = Command::new(BIN)
+            .arg("run")
+            .arg(dir.join("survivor.toml"))
+            .args(["--quiet", "--backend", "cpu", "--output"])
+            .arg(&run)
+            .env("TABLETDEM_TEST_DISK_BYTES", bytes.to_string())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{bytes} bytes: {stderr}");
+        assert!(stderr.contains("No space left"), "{bytes} bytes: {stderr}");
+        assert!(temps(&run).is_empty(), "{bytes} bytes: {:?}", temps(&run));
+    }
+}

@@ -91,7 +91,12 @@ impl RegularTriangulation {
         let Some(first) = t.initial_cell(&order) else {
             return t;
         };
-        for &i in &order {
+        for (k, &i) in order.iter().enumerate() {
+            // A stop request cuts a long triangulation short: the caller checks for it
+            // (crate::stop::check_stop) and drops the unfinished one.
+            if k % 4096 == 0 && crate::stop::stop_due() {
+                break;
+            }
             if !first.contains(&i) {
                 t.insert(i);
             }

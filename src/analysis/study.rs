@@ -284,8 +284,11 @@ impl PoreStudy {
                 ));
             }
         }
+        crate::stop::check_stop()?;
         let spec = &self.spec;
         let units = pore_units(state.centres, state.radii);
+        // A stop due during the triangulation left it unfinished.
+        crate::stop::check_stop()?;
         let diameter = |u: &crate::analysis::units::PoreUnit| 2.0 * u.radius_m(spec.pore_size) * UM;
         let count = |k: UnitKind| units.iter().filter(|u| u.kind == k).count();
         let inside = |c: DVec3| {

@@ -148,6 +148,7 @@ impl<'d> Engine<'d> {
             None => {
                 let dt = self.sim.params.dt_s;
                 for k in 0..steps {
+                    crate::stop::check_stop()?;
                     self.sim.step();
                     if let Some(p) = &self.punch {
                         cpu::control(

@@ -28,11 +28,48 @@ pub fn read_text(path: &Path, action: &'static str) -> Result<String> {
 /// Writes `bytes` to `path` atomically (temporary file in the same directory, then rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = temp_path(path);
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io("write", &tmp, e))?;
+    // A failed write (a full disk) leaves no temporary file behind.
+    write_file(&tmp, bytes).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io("write", &tmp, e)
+    })?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         Error::io("rename into", path, e)
     })
+}
+
+/// Writes `bytes` to a new file at `path`. The test hook `TABLETDEM_TEST_DISK_BYTES` gives
+/// the process that many bytes of disk in all: past them a write stops part-way with "no
+/// space left", as on a full disk.
+fn write_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static LEFT: std::sync::OnceLock<Option<AtomicU64>> = std::sync::OnceLock::new();
+    let left = LEFT.get_or_init(|| {
+        std::env::var("TABLETDEM_TEST_DISK_BYTES")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .map(AtomicU64::new)
+    });
+    let mut file = std::fs::File::create(path)?;
+    let Some(left) = left else {
+        return file.write_all(bytes);
+    };
+    let n = bytes.len() as u64;
+    let room = left
+        .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |l| {
+            Some(l.saturating_sub(n))
+        })
+        .unwrap_or(0);
+    file.write_all(&bytes[..n.min(room) as usize])?;
+    if room < n {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::StorageFull,
+            "No space left on device (TABLETDEM_TEST_DISK_BYTES)",
+        ));
+    }
+    Ok(())
 }
 
 /// Deletes the temporary files that [`write_atomic`] leaves when a process is killed

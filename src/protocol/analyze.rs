@@ -195,10 +195,14 @@ pub fn analyze(opts: &AnalyzeOptions) -> Result<AnalyzeSummary> {
     check_output_dir(&output, opts.force)?;
     let device = Device::open(opts.backend)?;
     let mut study = PoreStudy::new(spec.clone(), voxel);
+    crate::stop::test_signal_at("analysis");
     let mut maps = maps_on(&device);
     for s in &snapshots {
+        // No checkpoint to reach here: a stop ends the analysis at once, writing nothing.
+        crate::stop::check_stop_now()?;
         study.observe(&s.state(), &mut maps)?;
     }
+    crate::stop::check_stop_now()?;
     prepare_output_dir(&output, opts.force)?;
     let psd: Vec<PsdTime> = snapshots
         .iter()

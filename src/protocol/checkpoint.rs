@@ -2,10 +2,12 @@
 //!
 //! A stage offers its state to a [`Checkpoints`] at every output; what is written, where and
 //! when is the run's business (`protocol::resume`: the run's `Checkpointer`, the checkpoint
-//! file and `tabletdem resume`). SIGINT and SIGTERM ask a checkpointing run to stop at its
-//! next output ([`request_stop`]).
-
-use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+//! file and `tabletdem resume`). SIGINT and SIGTERM ask the running command to stop
+//! ([`request_stop`]): a run checkpoints at its next output if one comes within
+//! [`GRACE`], and every long loop (the engine's steps, the packing's insertion, the pore
+//! analysis) gives up once the grace has passed ([`check_stop`]), keeping the checkpoints
+//! already written — so a command ends within about a second of the signal, whatever stage
+//! it is in.
 
 use crate::error::Result;
 
@@ -31,49 +33,7 @@ impl<S> Checkpoints<S> for NoCheckpoints {
     }
 }
 
-/// 0 while running; 1 once SIGINT or SIGTERM asked to stop (the handler cannot tell
-/// which), else the signal's number.
-static STOP: AtomicU8 = AtomicU8::new(0);
-/// Whether a checkpointing run is in progress (else a signal ends the process at once).
-static CHECKPOINTING: AtomicBool = AtomicBool::new(false);
-
-/// Asks the running stage to checkpoint and stop at its next output (the signal handler
-/// of the CLI). Returns false when no checkpointing run is in progress, or when this is
-/// the second request: the caller should then exit at once.
-pub fn request_stop(signal: u8) -> bool {
-    let first = STOP.swap(signal, Ordering::SeqCst) == 0;
-    first && CHECKPOINTING.load(Ordering::SeqCst)
-}
-
-/// The signal that asked to stop, if any.
-pub fn stop_requested() -> Option<&'static str> {
-    match STOP.load(Ordering::SeqCst) {
-        0 => None,
-        1 => Some("SIGINT/SIGTERM"),
-        2 => Some("SIGINT"),
-        15 => Some("SIGTERM"),
-        _ => Some("a signal"),
-    }
-}
-
-/// Marks a checkpointing run as in progress while the guard lives.
-pub struct CheckpointingGuard(());
-
-impl CheckpointingGuard {
-    pub fn new() -> Self {
-        CHECKPOINTING.store(true, Ordering::SeqCst);
-        CheckpointingGuard(())
-    }
-}
-
-impl Default for CheckpointingGuard {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl Drop for CheckpointingGuard {
-    fn drop(&mut self) {
-        CHECKPOINTING.store(false, Ordering::SeqCst);
-    }
-}
+pub use crate::stop::{
+    check_stop, check_stop_now, request_stop, stop_exit_status, stop_requested, CheckpointingGuard,
+    GRACE,
+};

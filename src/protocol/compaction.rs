@@ -276,6 +276,7 @@ pub fn compact_resumable(
     show_progress: bool,
     checkpoints: &mut dyn Checkpoints<CompactionState>,
 ) -> Result<CompactionOutcome> {
+    crate::stop::test_signal_at("compaction");
     match run_protocol(setup, start, device, show_progress, false, checkpoints)? {
         Ended::Ejected(o) => Ok(*o),
         Ended::AtPeak(_) => unreachable!("the full protocol ends after ejection"),
@@ -521,6 +522,7 @@ impl<'s> Protocol<'s> {
                 c.pressure_pa / 1e6
             ))),
             Some(Event::LostContact) => {
+                crate::stop::test_signal_at("ejection");
                 self.after_unloading = Some(stage_porosity(sim, die_r, 1, voxel));
                 self.phase = Phase::Ejection;
                 self.frame(sim);

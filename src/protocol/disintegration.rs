@@ -604,6 +604,7 @@ pub fn disintegrate_resumable(
     let updates_total = (sw.end_time_s / interval).ceil() as u64;
     // Progress counts updates: an equilibrium update takes as many steps as it needs.
     let progress = Progress::new("swelling", updates_total, show_progress);
+    crate::stop::test_signal_at("disintegration");
     let mut since_output = RunRelax::default();
     let end_reason;
     loop {

@@ -68,7 +68,7 @@ pub fn insert_spheres(
     setup: &Setup,
     solid_fraction: f64,
     rng: &mut ChaCha8Rng,
-) -> Particles {
+) -> Result<Particles> {
     let radius = setup.config.die.radius_m;
     let volume: f64 = spheres
         .iter()
@@ -88,7 +88,10 @@ pub fn insert_spheres(
         )
     };
     let mut particles = Particles::default();
-    for &(r, m) in spheres {
+    for (k, &(r, m)) in spheres.iter().enumerate() {
+        if k % 1024 == 0 {
+            crate::stop::check_stop_now()?;
+        }
         let density = setup.materials[m as usize].density_kg_per_m3;
         loop {
             let mut placed = None;
@@ -125,7 +128,7 @@ pub fn insert_spheres(
             }
         }
     }
-    particles
+    Ok(particles)
 }
 
 /// Generates the loose packing of `setup` (SPEC §6), its spheres in spatial order
@@ -135,6 +138,7 @@ pub fn generate_packing(
     device: &Device,
     show_progress: bool,
 ) -> Result<(Particles, PackingReport)> {
+    crate::stop::test_signal_at("packing");
     let cfg = &setup.config;
     let pk = &cfg.packing;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.numerics.seed);
@@ -143,7 +147,7 @@ pub fn generate_packing(
     // insertion order is random, and touching spheres at distant indices cost a cache miss
     // per contact (docs/performance.md).
     let particles =
-        insert_spheres(&spheres, setup, pk.insertion_solid_fraction, &mut rng).in_spatial_order();
+        insert_spheres(&spheres, setup, pk.insertion_solid_fraction, &mut rng)?.in_spatial_order();
     let die_r = cfg.die.radius_m;
 
     // Settling parameters (docs/packing.md).

@@ -34,6 +34,142 @@ pub const DIR: &str = "checkpoints";
 /// Checkpoints kept.
 pub const KEEP: usize = 2;
 
+/// The file in a run directory that says which run it is ([`RunIdentity`]).
+pub const IDENTITY: &str = "run.json";
+
+/// What makes a checkpoint belong to a run directory: written into `RUN/run.json` when the
+/// run starts (with `RUN/config.toml`), compared with every checkpoint `resume` is given.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunIdentity {
+    /// FNV-1a (64 bits, hex) of the run's config as TOML.
+    pub config_hash: String,
+    pub seed: u64,
+    pub particles: usize,
+    pub stages: Stages,
+}
+
+impl RunIdentity {
+    /// The identity of a run of `config_toml` (seed `seed`) on `particles` spheres.
+    pub fn new(config_toml: &str, seed: u64, particles: usize, stages: Stages) -> Self {
+        RunIdentity {
+            config_hash: format!("{:016x}", checkpoint::fnv1a64(config_toml.as_bytes())),
+            seed,
+            particles,
+            stages,
+        }
+    }
+
+    /// The identity of the run that wrote `ck`.
+    pub fn of(ck: &RunCheckpoint, seed: u64) -> Self {
+        RunIdentity::new(&ck.config_toml, seed, ck.packing.particles, ck.stages)
+    }
+}
+
+/// Refuses a checkpoint that is not of the run in `run_dir` (another config, seed, sphere
+/// count or command copied in), naming what differs; the run directory's config keys that
+/// differ are listed from its `config.toml`.
+pub fn check_belongs(ck: &RunCheckpoint, seed: u64, run_dir: &Path, origin: &str) -> Result<()> {
+    let bad = |message: String| Error::Checkpoint {
+        path: origin.to_string(),
+        message,
+    };
+    let id_path = run_dir.join(IDENTITY);
+    let text = match std::fs::read_to_string(&id_path) {
+        Ok(t) => t,
+        Err(e) => {
+            return Err(bad(format!(
+                "{} cannot be read ({e}): a checkpoint is resumed only in the run directory \
+                 that wrote it",
+                id_path.display()
+            )))
+        }
+    };
+    let run: RunIdentity = serde_json::from_str(&text)
+        .map_err(|e| bad(format!("{} is not a run identity: {e}", id_path.display())))?;
+    let mine = RunIdentity::of(ck, seed);
+    if run == mine {
+        return Ok(());
+    }
+    let mut differs = Vec::new();
+    if run.particles != mine.particles {
+        differs.push(format!(
+            "{} particles (the run directory's: {})",
+            mine.particles, run.particles
+        ));
+    }
+    if run.seed != mine.seed {
+        differs.push(format!(
+            "seed {} (the run directory's: {})",
+            mine.seed, run.seed
+        ));
+    }
+    if run.stages != mine.stages {
+        differs.push(format!(
+            "stages {:?} (the run directory's: {:?})",
+            mine.stages, run.stages
+        ));
+    }
+    if run.config_hash != mine.config_hash {
+        let keys = std::fs::read_to_string(run_dir.join("config.toml"))
+            .ok()
+            .map(|theirs| differing_keys(&ck.config_toml, &theirs))
+            .filter(|k| !k.is_empty());
+        differs.push(match keys {
+            Some(k) => format!("config ({})", k.join(", ")),
+            None => "config".to_string(),
+        });
+    }
+    Err(bad(format!(
+        "is of another run than {}: {}; resume it in its own run directory",
+        run_dir.display(),
+        differs.join("; ")
+    )))
+}
+
+/// Dotted keys whose values differ between two TOML texts (at most eight, then "…").
+fn differing_keys(a: &str, b: &str) -> Vec<String> {
+    fn flat(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, v) in t {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    flat(&key, v, out);
+                }
+            }
+            other => out.push((prefix.to_string(), other.to_string())),
+        }
+    }
+    let parse = |t: &str| -> Vec<(String, String)> {
+        let mut out = Vec::new();
+        if let Ok(v) = t.parse::<toml::Table>() {
+            flat("", &toml::Value::Table(v), &mut out);
+        }
+        out
+    };
+    let (a, b) = (parse(a), parse(b));
+    let mut keys: Vec<String> = a
+        .iter()
+        .filter(|(k, v)| b.iter().find(|(kb, _)| kb == k).map(|(_, vb)| vb) != Some(v))
+        .map(|(k, _)| k.clone())
+        .chain(
+            b.iter()
+                .filter(|(k, _)| !a.iter().any(|(ka, _)| ka == k))
+                .map(|(k, _)| k.clone()),
+        )
+        .collect();
+    keys.sort();
+    keys.dedup();
+    if keys.len() > 8 {
+        keys.truncate(8);
+        keys.push("…".to_string());
+    }
+    keys
+}
+
 /// The running stage's state.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub enum Stage {
@@ -311,19 +447,31 @@ pub fn find(path: &Path) -> Result<(RunCheckpoint, PathBuf, PathBuf)> {
             "a directory with checkpoint-NNNNNN.tdck files, and it has none",
         ));
     }
-    let mut first_error = None;
+    let mut errors = Vec::new();
     for (_, file) in &found {
         match checkpoint::read::<RunCheckpoint>(file) {
             Ok(ck) => {
-                if let Some(e) = &first_error {
+                for e in &errors {
                     eprintln!("warning: {e}; using the older {}", file.display());
                 }
                 return Ok((ck, file.clone(), run_dir_of(file)));
             }
-            Err(e) => {
-                first_error.get_or_insert(e);
-            }
+            Err(e) => errors.push(e),
         }
     }
-    Err(first_error.expect("at least one checkpoint was tried"))
+    if errors.len() == 1 {
+        return Err(errors.remove(0));
+    }
+    Err(Error::Checkpoint {
+        path: dir.display().to_string(),
+        message: format!(
+            "none of its {} checkpoints reads: {}",
+            errors.len(),
+            errors
+                .iter()
+                .map(|e| e.to_string())
+                .collect::<Vec<_>>()
+                .join("; ")
+        ),
+    })
 }

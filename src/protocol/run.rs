@@ -18,14 +18,15 @@ use crate::io::{check_output_dir, prepare_output_dir, write_atomic, write_json};
 use crate::physics::geometry::equivalent_radius;
 use crate::physics::timestep::StepCheck;
 use crate::protocol::analyze::write_run_analysis;
-use crate::protocol::checkpoint::CheckpointingGuard;
 use crate::protocol::compaction::{compact_resumable, CompactionStart};
 use crate::protocol::disintegration::{disintegrate_resumable, DisintegrationStart};
 use crate::protocol::packing::{
     from_packed, generate_packing, measure_packing, to_packed, PackingReport, Placement,
 };
 use crate::protocol::report::{write_compaction_plots, write_report, write_swelling_plots};
-use crate::protocol::resume::{find as find_checkpoint, Checkpointer, RunBase, Stage};
+use crate::protocol::resume::{
+    check_belongs, find as find_checkpoint, Checkpointer, RunBase, RunIdentity, Stage, IDENTITY,
+};
 pub use crate::protocol::summary::{PoreSummary, RunSummary, Stages};
 use crate::protocol::writers::{write_compaction_csv, write_swelling_csv};
 
@@ -209,6 +210,17 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         &to_packed(&packing, setup),
     )?;
     let config_toml = toml::to_string(&setup.config).map_err(|e| Error::Run(e.to_string()))?;
+    // Which run this directory is: `resume` refuses checkpoints of any other.
+    write_atomic(&opts.output.join("config.toml"), config_toml.as_bytes())?;
+    write_json(
+        &opts.output.join(IDENTITY),
+        &RunIdentity::new(
+            &config_toml,
+            setup.config.numerics.seed,
+            packing_report.particles,
+            opts.stages,
+        ),
+    )?;
     let base = RunBase {
         config_toml,
         stages: opts.stages,
@@ -231,6 +243,23 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         start,
         &mut checkpoints,
     )
+    .map_err(|e| with_newest_checkpoint(e, &opts.output))
+}
+
+/// A stop without a new checkpoint names the newest one the run directory has.
+fn with_newest_checkpoint(e: Error, run_dir: &Path) -> Error {
+    match e {
+        Error::Stopped {
+            signal,
+            checkpoint: None,
+        } => Error::Stopped {
+            signal,
+            checkpoint: crate::io::checkpoint::list(&run_dir.join(crate::protocol::resume::DIR))
+                .ok()
+                .and_then(|found| found.into_iter().next().map(|(_, path)| path)),
+        },
+        e => e,
+    }
 }
 
 /// Continues the run of a checkpoint (`tabletdem resume`): `path` is a checkpoint file, a
@@ -253,6 +282,7 @@ pub fn resume_run(path: &Path, backend: Backend, progress: bool) -> Result<(RunS
     let config = Config::from_toml(&ck.config_toml, &format!("the config in {origin}"))?;
     let setup = config.validate()?;
     ck.check(&setup, &origin)?;
+    check_belongs(&ck, setup.config.numerics.seed, &run_dir, &origin)?;
     let device = Device::open(backend)?;
     crate::io::remove_stale_temps(&run_dir)?;
     if progress {
@@ -275,7 +305,8 @@ pub fn resume_run(path: &Path, backend: Backend, progress: bool) -> Result<(RunS
         Stage::Disintegration(d) => Continue::Disintegration(DisintegrationStart::Resume(d)),
     };
     let mut checkpoints = Checkpointer::new(&setup, &run_dir, base, ck.seq);
-    let summary = continue_run(&setup, &run_dir, &device, progress, start, &mut checkpoints)?;
+    let summary = continue_run(&setup, &run_dir, &device, progress, start, &mut checkpoints)
+        .map_err(|e| with_newest_checkpoint(e, &run_dir))?;
     Ok((summary, run_dir))
 }
 
@@ -295,7 +326,6 @@ fn continue_run(
     start: Continue,
     checkpoints: &mut Checkpointer,
 ) -> Result<RunSummary> {
-    let _guard = CheckpointingGuard::new();
     let cfg = &setup.config;
     let stages = checkpoints.base.stages;
     let swell = match stages {

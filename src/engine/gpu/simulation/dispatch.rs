@@ -248,6 +248,7 @@ impl GpuSimulation {
         let mut done = 0u64;
         let mut left = steps;
         while left > 0 {
+            crate::stop::check_stop()?;
             let k = left.min(STEPS_PER_SUBMISSION);
             let before = self.control[0].step;
             let mut encoder = gpu
