@@ -524,3 +524,43 @@ fn a_packing_of_another_tablet_and_a_fill_above_the_die_are_refused_writing_noth
         "{err}"
     );
 }
+
+#[test]
+fn an_output_directory_that_cannot_be_made_is_refused_before_the_packing() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, GOOD).unwrap();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let dangling = dir.path().join("dangling");
+    std::os::unix::fs::symlink(dir.path().join("nothing/here"), &dangling).unwrap();
+    let read_only = dir.path().join("read-only");
+    std::fs::create_dir(&read_only).unwrap();
+    let mut perms = std::fs::metadata(&read_only).unwrap().permissions();
+    std::os::unix::fs::PermissionsExt::set_mode(&mut perms, 0o555);
+    std::fs::set_permissions(&read_only, perms).unwrap();
+    // Root writes into a read-only directory anyway: that case is checked only where the
+    // permission holds.
+    let enforced = std::fs::File::create(read_only.join("probe")).is_err();
+    let mut cases = vec![
+        (file.join("run"), "a-file is not a directory"),
+        (file.clone(), "is a file, not a directory"),
+        (dangling.clone(), "dangling symlink"),
+    ];
+    if enforced {
+        cases.push((read_only.join("run"), "cannot be written"));
+    }
+    for (out, want) in cases {
+        let o = Command::new(BIN)
+            .args(["compact", cfg.to_str().unwrap(), "--output"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{}: {err}", out.display());
+        assert!(err.contains(want) && err.contains("--output"), "{err}");
+        // Refused up front: the one line is the error, no packing progress came first.
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
+}

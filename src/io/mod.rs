@@ -105,8 +105,47 @@ pub fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
     write_atomic(path, format!("{text}\n").as_bytes())
 }
 
-/// Checks that `dir` may receive a run's outputs: absent, empty, or `force`.
+/// Checks that `dir` may receive a run's outputs — absent, empty, or `force` — and that it
+/// can be made and written: an existing one must be a directory one can create files in;
+/// an absent one needs its nearest existing ancestor to be such a directory (not a file,
+/// not a dangling link). Commands call this before any work, so that a bad path fails at
+/// once, not after the packing.
 pub fn check_output_dir(dir: &Path, force: bool) -> Result<()> {
+    let refuse = |why: String| Error::option("output", dir.display(), why);
+    if dir.symlink_metadata().is_ok() && !dir.exists() {
+        return Err(refuse("is a link to nothing (a dangling symlink)".into()));
+    }
+    if dir.exists() && !dir.is_dir() {
+        return Err(refuse("is a file, not a directory".into()));
+    }
+    let mut base = dir;
+    while !base.exists() {
+        match base.parent() {
+            Some(p) if !p.as_os_str().is_empty() => base = p,
+            _ => {
+                base = Path::new(".");
+                break;
+            }
+        }
+    }
+    if !base.is_dir() {
+        return Err(refuse(format!(
+            "cannot be created: {} is not a directory",
+            base.display()
+        )));
+    }
+    let probe = base.join(format!(".tabletdem-probe-{}", std::process::id()));
+    match std::fs::File::create(&probe) {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+        }
+        Err(e) => {
+            return Err(refuse(format!(
+                "cannot be written: creating a file in {} fails ({e})",
+                base.display()
+            )))
+        }
+    }
     if dir.exists() {
         let non_empty = std::fs::read_dir(dir)
             .map_err(|e| Error::io("read", dir, e))?
