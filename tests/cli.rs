@@ -564,3 +564,62 @@ fn an_output_directory_that_cannot_be_made_is_refused_before_the_packing() {
     }
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
 }
+
+/// The stages end on their own criteria, which outputs only sample: three output intervals
+/// (the default 2e-5 s, 7e-5 s, and 5e-3 s, past the ejection's longest time) give the same
+/// tablet at the peak, after unloading and after ejection, bit for bit on the CPU.
+#[test]
+fn the_output_interval_changes_no_stage_of_the_compaction() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut stages = Vec::new();
+    for interval in ["2e-5", "7e-5", "5e-3"] {
+        let cfg = dir.path().join(format!("c{interval}.toml"));
+        std::fs::write(
+            &cfg,
+            format!(
+                "name = \"t\"\n[formulation]\ncomponents = [{{ material = \"PH101\", count = 80 }}]\n\
+                 [die]\nradius_m = 0.3e-3\n[compaction]\nmean_speed_m_per_s = 0.25\n\
+                 target_pressure_mpa = 80\n[numerics]\ndt_s = 1e-7\nmass_scaling = 100\n\
+                 output_interval_s = {interval}\n"
+            ),
+        )
+        .unwrap();
+        let out = dir.path().join(format!("out{interval}"));
+        let o = Command::new(BIN)
+            .args([
+                "compact",
+                cfg.to_str().unwrap(),
+                "--quiet",
+                "--backend",
+                "cpu",
+            ])
+            .arg("--output")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        let c = &summary["compaction"];
+        let rows = std::fs::read_to_string(out.join("compaction.csv"))
+            .unwrap()
+            .lines()
+            .count();
+        stages.push((
+            [
+                c["at_peak"].to_string(),
+                c["after_unloading"].to_string(),
+                c["after_ejection"].to_string(),
+                c["steps"].to_string(),
+                c["tablet_height_m"].to_string(),
+                c["ejection_settled"].to_string(),
+            ],
+            rows,
+        ));
+    }
+    for (k, (s, rows)) in stages.iter().enumerate().skip(1) {
+        assert_eq!(s, &stages[0].0, "output interval {k} changed a stage");
+        assert!(*rows < stages[0].1, "fewer rows with a longer interval");
+    }
+}

@@ -723,17 +723,14 @@ fn time_steps_and_output_intervals_that_would_never_end_are_refused() {
         e.contains("numerics.mass_scaling = 1e300") && e.contains("quasi-static"),
         "{e}"
     );
-    // An output interval past the ejection's longest time: the ejection ends only at an
-    // output, so the run would go on for the whole interval.
-    let e = invalid_field(&quickstart_with(
+    // An output interval past the ejection's longest time is valid: the ejection's end is
+    // checked on its own clock (tests/cli.rs runs it).
+    let text = quickstart_with(
         "numerics",
         "output_interval_s = 2e-5",
         "output_interval_s = 10",
-    ));
-    assert!(
-        e.contains("numerics.output_interval_s") && e.contains("compaction.ejection_max_time_s"),
-        "{e}"
     );
+    Config::from_toml(&text, "t").unwrap().validate().unwrap();
 }
 
 #[test]

@@ -122,17 +122,6 @@ impl Config {
                 format!("must be at least numerics.dt_s = {}", n.dt_s),
             ));
         }
-        if n.output_interval_s > k.ejection_max_time_s {
-            return Err(Error::invalid(
-                "numerics.output_interval_s",
-                n.output_interval_s,
-                format!(
-                    "must be at most compaction.ejection_max_time_s = {} (the ejection's end \
-                     is checked at outputs)",
-                    k.ejection_max_time_s
-                ),
-            ));
-        }
         in_range_open("numerics.skin_over_dmin", n.skin_over_dmin, 0.0, 2.0)?;
         positive("numerics.porosity_voxel_m", n.porosity_voxel_m)?;
         let voxels_across = 2.0 * d.radius_m / n.porosity_voxel_m;

@@ -323,6 +323,8 @@ struct Protocol<'s> {
     setup: &'s Setup,
     punch: PunchControl,
     output_every: u64,
+    /// Steps between two checks of the ejection's end ([`EJECTION_CHECK_S`]).
+    check_every: u64,
     series: Series,
     phase: Phase,
     ejection_start: f64,
@@ -436,6 +438,7 @@ impl<'s> Protocol<'s> {
             setup,
             punch,
             output_every: ((cfg.numerics.output_interval_s / dt).round() as u64).max(1),
+            check_every: ((EJECTION_CHECK_S / dt).round() as u64).max(1),
             series: Series::new(&COLUMNS),
             phase: Phase::Loading,
             ejection_start: 0.0,
@@ -489,9 +492,32 @@ impl<'s> Protocol<'s> {
         }
     }
 
-    /// Steps to advance before the next output from step `step`.
-    fn steps_to_output(&self, step: u64) -> u64 {
-        self.output_every - step % self.output_every
+    /// Steps to advance from step `step` to the next output or, in the ejection, the next
+    /// check of its end, whichever comes first.
+    fn steps_to_next(&self, step: u64) -> u64 {
+        let to_output = self.output_every - step % self.output_every;
+        if self.phase == Phase::Ejection {
+            to_output.min(self.check_every - step % self.check_every)
+        } else {
+            to_output
+        }
+    }
+
+    /// Whether the ejection's end is checked at `step` (every [`EJECTION_CHECK_S`] of
+    /// simulated time from t = 0, whatever the output interval).
+    fn is_check(&self, step: u64) -> bool {
+        self.phase == Phase::Ejection && step.is_multiple_of(self.check_every)
+    }
+
+    /// Whether the ejected tablet of `sim` has settled (or the ejection's time is up): the
+    /// protocol is over. Asked at the checks only ([`Protocol::is_check`]), so that where
+    /// the ejection ends does not depend on the output interval.
+    fn ejection_over(&mut self, sim: &Simulation) -> bool {
+        let cfg = &self.setup.config;
+        let t_ej = sim.time_s - self.ejection_start;
+        self.settled = t_ej >= cfg.compaction.ejection_min_time_s
+            && sim.diagnostics().p99_speed_m_per_s < cfg.compaction.settled_speed_m_per_s;
+        self.settled || t_ej >= cfg.compaction.ejection_max_time_s
     }
 
     /// Whether `step` is an output step.
@@ -544,9 +570,8 @@ impl<'s> Protocol<'s> {
         }
     }
 
-    /// Records one row of the time series from `sim`; true once the ejected tablet has
-    /// settled (or the ejection's time is up): the protocol is over.
-    fn record(&mut self, sim: &Simulation) -> Result<bool> {
+    /// Records one row of the time series from `sim`.
+    fn record(&mut self, sim: &Simulation) -> Result<()> {
         let cfg = &self.setup.config;
         let (die_r, voxel) = (cfg.die.radius_m, cfg.numerics.porosity_voxel_m);
         if let Some(why) = sim.blow_up(die_r) {
@@ -591,13 +616,7 @@ impl<'s> Protocol<'s> {
                 pressure / 1e6
             )
         });
-        if self.phase != Phase::Ejection {
-            return Ok(false);
-        }
-        let t_ej = sim.time_s - self.ejection_start;
-        self.settled = t_ej >= cfg.compaction.ejection_min_time_s
-            && d.p99_speed_m_per_s < cfg.compaction.settled_speed_m_per_s;
-        Ok(self.settled || t_ej >= cfg.compaction.ejection_max_time_s)
+        Ok(())
     }
 
     /// The outcome from the final state; `peak_pressure_pa` from the control stage.
@@ -647,6 +666,11 @@ impl<'s> Protocol<'s> {
     }
 }
 
+/// The ejection's end (settled, or its time up) is checked every this much simulated time,
+/// counted from t = 0 — the default output interval — whatever `numerics.output_interval_s`
+/// is: the ejected tablet does not depend on how often the run writes a row.
+pub const EJECTION_CHECK_S: f64 = 2e-5;
+
 fn run_protocol(
     setup: &Setup,
     start: CompactionStart,
@@ -665,9 +689,10 @@ fn run_protocol(
     let mut engine = Engine::new(device, sim, Some(protocol.punch), control)?;
     loop {
         let step = engine.control().step;
-        engine.advance(protocol.steps_to_output(step))?;
+        engine.advance(protocol.steps_to_next(step))?;
         let c = *engine.control();
         let mut record = protocol.is_output(c.step);
+        let check = protocol.is_check(c.step);
         if c.event.is_some() {
             if stop_at_peak && c.event == Some(Event::TargetReached) {
                 protocol.progress.finish();
@@ -682,7 +707,14 @@ fn run_protocol(
             engine.set_control(reaction.control);
             record = true;
         }
-        if record && protocol.record(engine.sync()?)? {
+        if record {
+            protocol.record(engine.sync()?)?;
+        }
+        if check && protocol.ejection_over(engine.sync()?) {
+            if !record {
+                // The ejection ends here: its last row, output time or not.
+                protocol.record(engine.sync()?)?;
+            }
             break;
         }
         if record && checkpoints.due() {
@@ -746,10 +778,12 @@ fn compact_gpu_batch(
     let mut protocols: Vec<Option<Protocol>> = Vec::with_capacity(n);
     let mut sims = Vec::with_capacity(n);
     let mut output_every = 0;
+    let mut check_every = 1;
     for (t, (setup, packing)) in setups.iter().zip(packings).enumerate() {
         let (p, s) = Protocol::prepare(setup, packing, false)?;
         if t == 0 {
             output_every = p.output_every;
+            check_every = p.check_every;
         } else if p.output_every != output_every {
             return Err(Error::Run(format!(
                 "tablet {t} of a GPU batch records every {} steps, tablet 0 every \
@@ -783,13 +817,24 @@ fn compact_gpu_batch(
     };
     while protocols.iter().any(Option::is_some) {
         let step = engine.tablet_control(0).step;
-        engine.advance(gpu, output_every - step % output_every)?;
+        let ejecting = protocols
+            .iter()
+            .flatten()
+            .any(|p| p.phase == Phase::Ejection);
+        let to_output = output_every - step % output_every;
+        let to_next = if ejecting {
+            to_output.min(check_every - step % check_every)
+        } else {
+            to_output
+        };
+        engine.advance(gpu, to_next)?;
         let step = engine.tablet_control(0).step;
         let output = step.is_multiple_of(output_every);
+        let check = ejecting && step.is_multiple_of(check_every);
         let events: Vec<usize> = (0..n)
             .filter(|&t| protocols[t].is_some() && engine.tablet_control(t).event.is_some())
             .collect();
-        if !output && events.is_empty() {
+        if !output && !check && events.is_empty() {
             continue;
         }
         engine.download_tablets(gpu, &mut sims)?;
@@ -798,7 +843,8 @@ fn compact_gpu_batch(
                 continue;
             };
             let event = events.contains(&t);
-            if !output && !event {
+            let checked = protocol.is_check(step);
+            if !output && !event && !checked {
                 continue;
             }
             let c = engine.tablet_control(t);
@@ -813,7 +859,14 @@ fn compact_gpu_batch(
             } else {
                 Ok(())
             };
-            match outcome.and_then(|()| protocol.record(&sims[t])) {
+            let over = outcome.and_then(|()| {
+                let over = checked && protocol.ejection_over(&sims[t]);
+                if output || event || over {
+                    protocol.record(&sims[t])?;
+                }
+                Ok(over)
+            });
+            match over {
                 Ok(false) => {}
                 Ok(true) => {
                     let protocol = protocols[t].take().expect("present");
