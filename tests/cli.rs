@@ -623,3 +623,52 @@ fn the_output_interval_changes_no_stage_of_the_compaction() {
         assert!(*rows < stages[0].1, "fewer rows with a longer interval");
     }
 }
+
+/// The hostile-config corpus (`tests/hostile/`, one expected text a file in `expect.txt`):
+/// `validate` and `compact` refuse each with exit 2 and one line naming the field, never
+/// panic, and write nothing.
+#[test]
+fn the_hostile_corpus_is_refused_by_validate_and_compact_writing_nothing() {
+    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/hostile");
+    let expect = std::fs::read_to_string(corpus.join("expect.txt")).unwrap();
+    let cases: Vec<(&str, &str)> = expect
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| l.split_once('\t').expect("FILE<TAB>expected"))
+        .collect();
+    assert!(cases.len() >= 60, "{} files", cases.len());
+    let listed: std::collections::BTreeSet<&str> = cases.iter().map(|c| c.0).collect();
+    for e in std::fs::read_dir(&corpus).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        assert!(
+            name == "expect.txt" || listed.contains(name.as_str()),
+            "{name} has no line in expect.txt"
+        );
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for (file, want) in cases {
+        let path = corpus.join(file);
+        let out = dir.path().join("out");
+        for args in [
+            vec!["validate", path.to_str().unwrap()],
+            vec![
+                "compact",
+                path.to_str().unwrap(),
+                "--quiet",
+                "--output",
+                out.to_str().unwrap(),
+            ],
+        ] {
+            let o = Command::new(BIN).args(&args).output().unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{file} ({}): {err}", args[0]);
+            assert!(
+                err.starts_with("error: ") && err.contains(want),
+                "{file} ({}): expected {want:?} in {err:?}",
+                args[0]
+            );
+            assert_eq!(err.trim().lines().count(), 1, "{file}: {err}");
+            assert!(!out.exists(), "{file}: nothing written");
+        }
+    }
+}

@@ -49,10 +49,20 @@ impl Config {
                     (format!(":{line}:{col}"), context)
                 })
                 .unwrap_or_default();
+            let mut message = e.message().replace('\n', " ").trim().to_string();
+            // Name what is duplicated (the span covers the key or the table's name).
+            if message == "duplicate key" {
+                if let Some(s) = e.span() {
+                    let what = text.get(s.clone()).unwrap_or("").trim();
+                    if !what.is_empty() && what.len() <= 100 {
+                        message = format!("duplicate key `{what}`");
+                    }
+                }
+            }
             Error::Parse {
                 path: origin.to_string(),
                 location,
-                message: format!("{context}{}", e.message().replace('\n', " ").trim()),
+                message: format!("{context}{message}"),
             }
         })
     }
