@@ -672,3 +672,62 @@ fn the_hostile_corpus_is_refused_by_validate_and_compact_writing_nothing() {
         }
     }
 }
+
+/// The disintegration steps the same way whatever its output interval, and ends at the
+/// first update at which every particle is fully swollen (checked at every update): two
+/// output intervals end at the same update with the same final tablet.
+#[test]
+fn the_output_interval_changes_neither_the_disintegration_nor_its_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut ends = Vec::new();
+    for interval in ["0.5", "0.3"] {
+        let cfg = dir.path().join(format!("s{interval}.toml"));
+        std::fs::write(
+            &cfg,
+            format!(
+                "name = \"t\"\n[formulation]\ncomponents = [{{ material = \"PH101\", count = 150 }}]\n\
+                 [die]\nradius_m = 0.2925e-3\n[compaction]\nmean_speed_m_per_s = 0.25\n\
+                 target_pressure_mpa = 105\n[numerics]\ndt_s = 1e-7\nmass_scaling = 100\n\
+                 time_scaling = 1000\noutput_interval_s = 2e-5\n[swelling]\n\
+                 coupling = \"time_scaled\"\nfront = {{ preset = \"ph101_eps22\" }}\ndt_s = 1e-6\n\
+                 mass_scaling = 1e4\nupdate_interval_s = 0.1\noutput_interval_s = {interval}\n\
+                 end_time_s = 60\n[analysis]\nenabled = false\n"
+            ),
+        )
+        .unwrap();
+        let out = dir.path().join(format!("out{interval}"));
+        let o = Command::new(BIN)
+            .args(["run", cfg.to_str().unwrap(), "--quiet", "--backend", "cpu"])
+            .arg("--output")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        let s = &summary["swelling"];
+        assert!(
+            s["end_reason"].as_str().unwrap().contains("swollen"),
+            "ends swollen before 60 s: {s}"
+        );
+        let text = std::fs::read_to_string(out.join("swelling.csv")).unwrap();
+        let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+        let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let last: Vec<&str> = lines.last().unwrap().split(',').collect();
+        // The last row but what counts since the previous output or divides by the
+        // largest swelling recorded (both sampled at outputs).
+        let state: Vec<String> = head
+            .iter()
+            .zip(&last)
+            .filter(|(h, _)| !h.starts_with("relax_") && **h != "normalised_swelling")
+            .map(|(h, v)| format!("{h}={v}"))
+            .collect();
+        ends.push((
+            s["process_time_s"].to_string(),
+            s["steps"].to_string(),
+            state,
+        ));
+    }
+    assert_eq!(ends[0], ends[1]);
+}

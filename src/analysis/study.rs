@@ -353,7 +353,14 @@ impl PoreStudy {
             }
         };
         let (base, top) = (state.base_z_m, state.top_z_m);
-        let split = front.map(|f| f.clamp(base, top));
+        // A tablet whose height could not be measured (NaN: it fell apart) has no domains.
+        let split = front.map(|f| {
+            if base <= top {
+                f.clamp(base, top)
+            } else {
+                f64::NAN
+            }
+        });
         let record = PoreRecord {
             time_s: state.time_s,
             front_depth_m: state.front_depth_m,

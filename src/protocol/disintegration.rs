@@ -305,6 +305,19 @@ const NO_ENVELOPE: Envelope = Envelope {
     radial_core_solid_fraction: f64::NAN,
 };
 
+/// Whether every wetted particle holds at least (1 − [`FULLY_SWOLLEN`]) of its material's
+/// largest uptake.
+fn all_swollen(
+    p: &crate::engine::state::Particles,
+    materials: &[SwellingMaterial],
+    water: f64,
+) -> bool {
+    (0..p.len()).filter(|&i| p.wetted[i]).all(|i| {
+        let m = &materials[p.material[i] as usize];
+        uptake(p.radius[i], p.radius_dry[i], m, water) >= (1.0 - FULLY_SWOLLEN) * m.q_max
+    })
+}
+
 /// Steps and relaxations of the whole run (or since the last output).
 #[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
 struct RunRelax {
@@ -632,7 +645,11 @@ pub fn disintegrate_resumable(
         since_output.add(&relaxed);
         run.add(&relaxed);
         let at_end = t >= sw.end_time_s - 1e-9 * interval;
-        if !(update.is_multiple_of(sw.updates_per_output) || at_end) {
+        // Once the front has passed the base, the run ends at the first update at which
+        // every particle is fully swollen: checked at every update (a read-back), not at
+        // outputs only, so that the end does not depend on the output interval.
+        let swollen_end = depth >= h0 && all_swollen(&engine.sync()?.particles, &materials, water);
+        if !(update.is_multiple_of(sw.updates_per_output) || at_end || swollen_end) {
             continue;
         }
         let sim = engine.sync()?;
@@ -659,11 +676,8 @@ pub fn disintegrate_resumable(
         } else {
             wetted.iter().map(|&i| q(i)).sum::<f64>() / wetted.len() as f64
         };
-        let all_swollen = wetted
-            .iter()
-            .all(|&i| q(i) >= (1.0 - FULLY_SWOLLEN) * materials[p.material[i] as usize].q_max);
         let outputs = update / sw.updates_per_output;
-        let last = at_end || (depth >= h0 && all_swollen);
+        let last = at_end || swollen_end;
         let front_z = (top0 - depth).max(base);
         let mut analysed = None;
         if let Some(study) = &mut study {
