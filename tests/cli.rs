@@ -714,7 +714,7 @@ fn the_output_interval_changes_neither_the_disintegration_nor_its_end() {
         let text = std::fs::read_to_string(out.join("swelling.csv")).unwrap();
         let mut lines = text.lines().filter(|l| !l.starts_with('#'));
         let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-        let last: Vec<&str> = lines.last().unwrap().split(',').collect();
+        let last: Vec<&str> = lines.next_back().unwrap().split(',').collect();
         // The last row but what counts since the previous output or divides by the
         // largest swelling recorded (both sampled at outputs).
         let state: Vec<String> = head
