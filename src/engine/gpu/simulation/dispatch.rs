@@ -249,7 +249,8 @@ impl GpuSimulation {
         let mut left = steps;
         while left > 0 {
             crate::stop::check_stop()?;
-            let k = left.min(STEPS_PER_SUBMISSION);
+            let k = left.min(self.submission_steps);
+            let started = std::time::Instant::now();
             let before = self.control[0].step;
             let mut encoder = gpu
                 .device
@@ -259,6 +260,14 @@ impl GpuSimulation {
             self.encode_steps(&mut encoder, k, false);
             gpu.queue.submit([encoder.finish()]);
             let c = self.read_control(gpu)?;
+            // Keep each submission under SUBMISSION_TARGET_S of wall time (the results do
+            // not depend on how the steps are split into submissions).
+            let took = started.elapsed().as_secs_f64();
+            if k == self.submission_steps && took > SUBMISSION_TARGET_S {
+                self.submission_steps = ((k as f64 * SUBMISSION_TARGET_S / took) as u64).max(1);
+            } else if took < 0.5 * SUBMISSION_TARGET_S && k == self.submission_steps {
+                self.submission_steps = (2 * k).min(STEPS_PER_SUBMISSION);
+            }
             let ran = c.step.wrapping_sub(before) as u64;
             done += ran;
             left -= ran;

@@ -120,7 +120,14 @@ pub struct GpuSimulation {
     dt_s: f64,
     /// Buffers of the swell stage, made at its first use.
     swelling: Option<SwellBuffers>,
+    /// Steps of the next submission: at most [`STEPS_PER_SUBMISSION`], fewer where a
+    /// submission takes longer than [`SUBMISSION_TARGET_S`] (a stop is checked between two).
+    submission_steps: u64,
 }
+
+/// Wall time a submission should take at most: a stop request (a signal) waits for the
+/// running submission, and must be honoured within a second.
+pub const SUBMISSION_TARGET_S: f64 = 0.25;
 
 impl GpuSimulation {
     /// Uploads the state of `sim` (positions as double-single, f32 elsewhere), its current
@@ -399,6 +406,7 @@ impl GpuSimulation {
             tablets,
             reduce_groups,
             base_steps: first.steps,
+            submission_steps: STEPS_PER_SUBMISSION,
             base_builds: sims.iter().map(|s| s.neighbours.builds).collect(),
             dt_s: first.params.dt_s,
             swelling: None,
