@@ -82,6 +82,46 @@ fn a_compressed_column_relaxes_below_the_threshold_and_carries_its_weight() {
     assert!((b.contact_n / (9.0 * mg) - 1.0).abs() < 1e-2, "{b:?}");
 }
 
+/// With a speed bound the relaxation also waits for the column to come to rest: it ends
+/// with no sphere faster than the bound, later than on the force ratio alone, and the step
+/// count is still reported in whole checks.
+#[test]
+fn a_speed_bound_holds_the_relaxation_until_the_column_is_at_rest() {
+    let run = |bound: Option<f64>| {
+        let (sim, _) = compressed_column();
+        let device = Device::Cpu;
+        let mut engine = Engine::new(&device, sim, None, ControlState::default()).unwrap();
+        let rule = Relaxation {
+            unbalanced_force: 1e-2,
+            drag_rate_per_s: 0.0,
+            check_steps: 20,
+            max_steps: 1_000_000,
+            max_speed_m_per_s: bound,
+        };
+        let r = relax(&mut engine, &rule).unwrap();
+        let sim = engine.into_simulation().unwrap();
+        let fastest = sim
+            .particles
+            .vel
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.length()));
+        (r, fastest)
+    };
+    let (loose, v_loose) = run(None);
+    assert!(!loose.capped, "{loose:?}");
+    // A bound ten times below the speed the ratio alone stops at.
+    let bound = 0.1 * v_loose;
+    let (rest, v_rest) = run(Some(bound));
+    eprintln!("ratio alone: {loose:?}, {v_loose:e} m/s; with the bound: {rest:?}, {v_rest:e} m/s");
+    assert!(!rest.capped, "{rest:?}");
+    assert!(v_rest <= bound, "{v_rest:e} m/s above the bound {bound:e}");
+    assert!(rest.unbalanced_force <= 1e-2, "{rest:?}");
+    assert!(
+        rest.steps > loose.steps && rest.steps.is_multiple_of(20),
+        "{rest:?}"
+    );
+}
+
 #[test]
 fn the_step_cap_is_reported_when_hit() {
     let (sim, _) = compressed_column();
