@@ -27,12 +27,11 @@ pub const GRACE: Duration = Duration::from_millis(1000);
 /// number). Returns false when no command that stops by itself is running, or when this is
 /// the second request: the caller should then exit at once.
 pub fn request_stop(signal: u8) -> bool {
+    // The time first, so that a loop that sees the request also sees when it came.
+    let _ = ASKED.set(Instant::now());
     let first = STOP
         .compare_exchange(0, signal.max(1), Ordering::SeqCst, Ordering::SeqCst)
         .is_ok();
-    if first {
-        let _ = ASKED.set(Instant::now());
-    }
     first && CHECKPOINTING.load(Ordering::SeqCst)
 }
 
@@ -70,7 +69,7 @@ pub fn check_stop() -> Result<()> {
 
 /// Whether a stop was asked for more than [`GRACE`] ago.
 pub fn stop_due() -> bool {
-    stop_requested().is_some() && ASKED.get().is_none_or(|t| t.elapsed() >= GRACE)
+    stop_requested().is_some() && ASKED.get().is_some_and(|t| t.elapsed() >= GRACE)
 }
 
 /// [`Error::Stopped`] as soon as a stop was asked for: for work that has no output to

@@ -785,3 +785,45 @@ fn a_full_disk_fails_the_run_and_leaves_no_temporary_file() {
         assert!(temps(&run).is_empty(), "{bytes} bytes: {:?}", temps(&run));
     }
 }
+
+/// A run started with `--force` over a stopped run's directory starts its checkpoints
+/// afresh (the old ones would outnumber its own and be resumed instead), and `resume .`
+/// from inside `checkpoints/` finds the run directory above.
+#[test]
+fn a_forced_run_over_a_stopped_one_resumes_its_own_checkpoint() {
+    let dir = scratch("forced");
+    let run = dir.join("run");
+    let stopped_in = |stage: &str, force: bool| {
+        let mut cmd = Command::new(BIN);
+        cmd.arg("run")
+            .arg(dir.join("survivor.toml"))
+            .args(["--quiet", "--backend", "cpu", "--output"])
+            .arg(&run)
+            .env("TABLETDEM_TEST_SIGNAL_AT", stage)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        if force {
+            cmd.arg("--force");
+        }
+        let out = cmd.output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(143), "{stage}: {stderr}");
+        stderr
+    };
+    // Stopped late: its checkpoints are numbered high.
+    stopped_in("disintegration", false);
+    let late = checkpoints(&run);
+    assert!(late.first().is_some_and(|&s| s > 2), "{late:?}");
+    // Run again over it, stopped early: only its own first checkpoint is there.
+    let stderr = stopped_in("compaction", true);
+    assert_eq!(checkpoints(&run), vec![1], "{stderr}");
+    let out = Command::new(BIN)
+        .args(["resume", ".", "--quiet", "--backend", "cpu"])
+        .current_dir(run.join("checkpoints"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_same_outputs(reference(), &run);
+}

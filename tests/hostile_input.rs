@@ -768,11 +768,12 @@ fn settings_that_leave_the_physics_are_refused_with_a_limit_from_it() {
             && e.contains("compaction.mean_speed_m_per_s ≤"),
         "{e}"
     );
-    // The quick-start itself advances 0.013 of it (and mass scaling 10⁴, 0.13, stays valid).
+    // The quick-start itself advances 0.0063 of it (and mass scaling 10⁴, 0.063, stays valid).
     let s = Config::quickstart().validate().unwrap();
     let advance =
         tabletdem::config::punch_advance_per_tc(&s.config.compaction, &s.materials, s.tc_s);
-    assert!((0.005..0.02).contains(&advance), "{advance}");
+    // By hand: (π/2)·0.25 m/s · tc (7.246e-7 s) / D10 (45 µm, the smallest sphere) = 0.0063.
+    assert!((0.0060..0.0066).contains(&advance), "{advance}");
     let text = quickstart_with("numerics", "mass_scaling = 100\n", "mass_scaling = 1e4\n");
     Config::from_toml(&text, "t").unwrap().validate().unwrap();
     // A target pressure past the planned stroke's estimate, before anything is packed.

@@ -105,7 +105,15 @@ pub fn sweep(a: SweepCmd) -> Result<()> {
         return Ok(());
     }
     eprintln!("sweep: {} runs into {}", plan.runs.len(), dir.display());
-    let results = sweep::run_all(&dir, &plan, a.backend.into());
+    let mut results = sweep::run_all(&dir, &plan, a.backend.into());
+    // Stopped by a signal: the sweep ends as a stopped command (130/143), each run keeping
+    // its checkpoints; `sweep --collect` tabulates what finished.
+    if let Some(k) = results
+        .iter()
+        .position(|(_, r)| matches!(r, Err(Error::Stopped { .. } | Error::Interrupted { .. })))
+    {
+        return Err(results.swap_remove(k).1.unwrap_err());
+    }
     let t = sweep::collect(&dir)?;
     print_sweep(&dir, &t);
     let failed: Vec<String> = results

@@ -77,7 +77,7 @@ impl Config {
     /// Refuses a punch that is not quasi-static: at its peak speed it may advance at most
     /// [`MAX_PUNCH_ADVANCE_PER_TC`] of the smallest sphere's diameter in one critical time
     /// step tc (which grows as √(mass scaling)). The converged settings of
-    /// docs/validation.md advance 0.013 (0.25 m/s, mass scaling 100) and 0.0013 (no mass
+    /// docs/validation.md advance 0.0063 (0.25 m/s, mass scaling 100) and 0.00063 (no mass
     /// scaling) of it.
     fn check_quasi_static(&self, materials: &[Material], tc: f64) -> Result<()> {
         let (k, n) = (&self.compaction, &self.numerics);

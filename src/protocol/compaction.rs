@@ -784,7 +784,7 @@ fn compact_gpu_batch(
         if t == 0 {
             output_every = p.output_every;
             check_every = p.check_every;
-        } else if p.output_every != output_every {
+        } else if p.output_every != output_every || p.check_every != check_every {
             return Err(Error::Run(format!(
                 "tablet {t} of a GPU batch records every {} steps, tablet 0 every \
                  {output_every}: batch members share dt and the output interval",

@@ -411,7 +411,10 @@ impl Checkpoints<DisintegrationState> for Checkpointer<'_> {
 /// corrupt it) is reported on stderr and the one before it is used. Returns the
 /// checkpoint, its path and the run directory it belongs to.
 pub fn find(path: &Path) -> Result<(RunCheckpoint, PathBuf, PathBuf)> {
+    // From the canonical path: `resume .` inside checkpoints/, or a bare file name, still
+    // finds the run directory above.
     let run_dir_of = |file: &Path| -> PathBuf {
+        let file = std::fs::canonicalize(file).unwrap_or_else(|_| file.to_path_buf());
         let dir = file.parent().unwrap_or(Path::new("."));
         match dir.file_name() {
             Some(n) if n == DIR => dir.parent().unwrap_or(Path::new(".")).to_path_buf(),

@@ -205,6 +205,12 @@ pub fn run_compaction(setup: &Setup, opts: &RunOptions) -> Result<RunSummary> {
         check_die_holds(setup, &packing)?;
     }
     prepare_output_dir(&opts.output, opts.force)?;
+    // A run over a directory (`--force`) starts its checkpoints afresh: an earlier run's
+    // would outnumber its own and be resumed instead.
+    let old = opts.output.join(crate::protocol::resume::DIR);
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(|e| Error::io("remove", &old, e))?;
+    }
     write_packing(
         &opts.output.join("packing.csv"),
         &to_packed(&packing, setup),

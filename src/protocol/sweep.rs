@@ -271,13 +271,18 @@ pub fn run_task(dir: &Path, plan: &SweepPlan, index: usize, backend: Backend) ->
 }
 
 /// Runs every combination of the plan in `dir`: in parallel on the CPU engine, one after
-/// the other otherwise. A run that fails is reported with its reason and the others go on.
+/// the other otherwise. A run that fails is reported with its reason and the others go on;
+/// once a stop is asked for (a signal), no further run starts and the running ones stop.
 pub fn run_all(dir: &Path, plan: &SweepPlan, backend: Backend) -> Vec<(String, Result<()>)> {
     let one = |i: usize| {
-        (
-            plan.runs[i].name.clone(),
-            run_task(dir, plan, i, backend).map(|_| ()),
-        )
+        let result = match crate::stop::stop_requested() {
+            Some(signal) => Err(Error::Stopped {
+                signal,
+                checkpoint: None,
+            }),
+            None => run_task(dir, plan, i, backend).map(|_| ()),
+        };
+        (plan.runs[i].name.clone(), result)
     };
     if backend == Backend::Cpu {
         (0..plan.runs.len()).into_par_iter().map(one).collect()

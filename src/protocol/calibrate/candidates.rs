@@ -36,14 +36,17 @@ impl<'a> Calibrator<'a> {
         axis: ProfileAxis,
     ) -> Result<Vec<Simulated>> {
         let round = self.rounds;
-        let setups: Vec<Setup> = params
+        // A candidate the config checks refuse (a stiffness so soft that the punch is no
+        // longer quasi-static, or the target past what its stroke reaches) is a failed
+        // candidate, a limit of the search, not the end of the calibration.
+        let setups: Vec<Result<Setup>> = params
             .iter()
             .map(|&(k1, kp, pressure)| {
                 let mut cfg = self.config.clone();
                 cfg.compaction.target_pressure_mpa = pressure;
                 with_stiffness(&cfg, k1, kp)
             })
-            .collect::<Result<_>>()?;
+            .collect();
         // The round runs as batches (SPEC §11): in parallel on the CPU engine, as one
         // batch of tablets in one engine on a GPU. A batch shares dt, so candidates stiff
         // enough to need their own step form their own batch.
@@ -51,15 +54,23 @@ impl<'a> Calibrator<'a> {
             (0..setups.len()).map(|_| None).collect();
         let mut dts: Vec<u64> = setups
             .iter()
+            .flatten()
             .map(|s| s.config.numerics.dt_s.to_bits())
             .collect();
         dts.sort_unstable();
         dts.dedup();
         for dt in dts {
             let members: Vec<usize> = (0..setups.len())
-                .filter(|&i| setups[i].config.numerics.dt_s.to_bits() == dt)
+                .filter(|&i| {
+                    setups[i]
+                        .as_ref()
+                        .is_ok_and(|s| s.config.numerics.dt_s.to_bits() == dt)
+                })
                 .collect();
-            let batch: Vec<&Setup> = members.iter().map(|&i| &setups[i]).collect();
+            let batch: Vec<&Setup> = members
+                .iter()
+                .filter_map(|&i| setups[i].as_ref().ok())
+                .collect();
             let packings = vec![self.packing.clone(); batch.len()];
             for (&i, out) in members
                 .iter()
@@ -73,6 +84,10 @@ impl<'a> Calibrator<'a> {
             .zip(&setups)
             .zip(outcomes)
             .map(|((&(k1, kp, pressure), setup), out)| {
+                let (dt_s, out) = match setup {
+                    Ok(s) => (s.config.numerics.dt_s, out.expect("every candidate ran")),
+                    Err(e) => (f64::NAN, Err(Error::Run(e.to_string()))),
+                };
                 let candidate = Candidate {
                     stage,
                     round,
@@ -83,10 +98,10 @@ impl<'a> Calibrator<'a> {
                     rmse: f64::INFINITY,
                     final_porosity: f64::NAN,
                     peak_pressure_mpa: f64::NAN,
-                    dt_s: setup.config.numerics.dt_s,
+                    dt_s,
                     failed: None,
                 };
-                match out.expect("every candidate ran") {
+                match out {
                     Ok(out) => {
                         let curve = scaled(&loading_curve(&out.series, axis));
                         let rmse = measured.map_or(f64::NAN, |m| scaled_rmse(m, &curve));

@@ -263,8 +263,9 @@ impl GpuSimulation {
             // Keep each submission under SUBMISSION_TARGET_S of wall time (the results do
             // not depend on how the steps are split into submissions).
             let took = started.elapsed().as_secs_f64();
-            if k == self.submission_steps && took > SUBMISSION_TARGET_S {
-                self.submission_steps = ((k as f64 * SUBMISSION_TARGET_S / took) as u64).max(1);
+            if took > SUBMISSION_TARGET_S {
+                let fits = ((k as f64 * SUBMISSION_TARGET_S / took) as u64).max(1);
+                self.submission_steps = self.submission_steps.min(fits);
             } else if took < 0.5 * SUBMISSION_TARGET_S && k == self.submission_steps {
                 self.submission_steps = (2 * k).min(STEPS_PER_SUBMISSION);
             }
