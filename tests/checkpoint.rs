@@ -824,6 +824,10 @@ fn a_forced_run_over_a_stopped_one_resumes_its_own_checkpoint() {
         .stderr(Stdio::piped())
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_same_outputs(reference(), &run);
 }
