@@ -77,6 +77,22 @@ fn start(dir: &Path) -> Child {
         .unwrap()
 }
 
+/// Runs the survivor into `dir/run` to its end with one test hook set (`key` = `value`)
+/// and `extra` arguments; returns its output (stderr captured).
+fn run_hooked(dir: &Path, key: &str, value: &str, extra: &[&str]) -> Output {
+    Command::new(BIN)
+        .arg("run")
+        .arg(dir.join("survivor.toml"))
+        .args(["--quiet", "--backend", "cpu", "--output"])
+        .arg(dir.join("run"))
+        .args(extra)
+        .env(key, value)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap()
+}
+
 fn resume(target: &Path) -> Child {
     Command::new(BIN)
         .arg("resume")
@@ -680,16 +696,7 @@ fn sigterm_in_every_stage_stops_within_two_seconds_and_resumes_to_the_same_outpu
     for stage in ["packing", "compaction", "ejection", "disintegration"] {
         let dir = scratch(&format!("signal-{stage}"));
         let run = dir.join("run");
-        let out = Command::new(BIN)
-            .arg("run")
-            .arg(dir.join("survivor.toml"))
-            .args(["--quiet", "--backend", "cpu", "--output"])
-            .arg(&run)
-            .env("TABLETDEM_TEST_SIGNAL_AT", stage)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .output()
-            .unwrap();
+        let out = run_hooked(&dir, "TABLETDEM_TEST_SIGNAL_AT", stage, &[]);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(143), "{stage}: {stderr}");
         let after = seconds_after_the_signal(&stderr);
@@ -769,16 +776,7 @@ fn a_full_disk_fails_the_run_and_leaves_no_temporary_file() {
     for bytes in [100u64, 30_000, 300_000, 3_000_000] {
         let dir = scratch(&format!("disk-{bytes}"));
         let run = dir.join("run");
-        let out = Command::new(BIN)
-            .arg("run")
-            .arg(dir.join("survivor.toml"))
-            .args(["--quiet", "--backend", "cpu", "--output"])
-            .arg(&run)
-            .env("TABLETDEM_TEST_DISK_BYTES", bytes.to_string())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .output()
-            .unwrap();
+        let out = run_hooked(&dir, "TABLETDEM_TEST_DISK_BYTES", &bytes.to_string(), &[]);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{bytes} bytes: {stderr}");
         assert!(stderr.contains("No space left"), "{bytes} bytes: {stderr}");
@@ -794,18 +792,8 @@ fn a_forced_run_over_a_stopped_one_resumes_its_own_checkpoint() {
     let dir = scratch("forced");
     let run = dir.join("run");
     let stopped_in = |stage: &str, force: bool| {
-        let mut cmd = Command::new(BIN);
-        cmd.arg("run")
-            .arg(dir.join("survivor.toml"))
-            .args(["--quiet", "--backend", "cpu", "--output"])
-            .arg(&run)
-            .env("TABLETDEM_TEST_SIGNAL_AT", stage)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
-        if force {
-            cmd.arg("--force");
-        }
-        let out = cmd.output().unwrap();
+        let extra: &[&str] = if force { &["--force"] } else { &[] };
+        let out = run_hooked(&dir, "TABLETDEM_TEST_SIGNAL_AT", stage, extra);
         let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
         assert_eq!(out.status.code(), Some(143), "{stage}: {stderr}");
         stderr

@@ -565,6 +565,20 @@ fn an_output_directory_that_cannot_be_made_is_refused_before_the_packing() {
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
 }
 
+/// Runs `command` (`run`, `compact`) on `config` into `out` on the CPU, which must succeed;
+/// returns its `summary.json`.
+fn run_to_summary(command: &str, config: &Path, out: &Path) -> serde_json::Value {
+    let o = Command::new(BIN)
+        .arg(command)
+        .arg(config)
+        .args(["--quiet", "--backend", "cpu", "--output"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
 /// The stages end on their own criteria, which outputs only sample: three output intervals
 /// (the default 2e-5 s, 7e-5 s, and 5e-3 s, past the ejection's longest time) give the same
 /// tablet at the peak, after unloading and after ejection, bit for bit on the CPU.
@@ -585,22 +599,7 @@ fn the_output_interval_changes_no_stage_of_the_compaction() {
         )
         .unwrap();
         let out = dir.path().join(format!("out{interval}"));
-        let o = Command::new(BIN)
-            .args([
-                "compact",
-                cfg.to_str().unwrap(),
-                "--quiet",
-                "--backend",
-                "cpu",
-            ])
-            .arg("--output")
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
-                .unwrap();
+        let summary = run_to_summary("compact", &cfg, &out);
         let c = &summary["compaction"];
         let rows = std::fs::read_to_string(out.join("compaction.csv"))
             .unwrap()
@@ -696,16 +695,7 @@ fn the_output_interval_changes_neither_the_disintegration_nor_its_end() {
         )
         .unwrap();
         let out = dir.path().join(format!("out{interval}"));
-        let o = Command::new(BIN)
-            .args(["run", cfg.to_str().unwrap(), "--quiet", "--backend", "cpu"])
-            .arg("--output")
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
-                .unwrap();
+        let summary = run_to_summary("run", &cfg, &out);
         let s = &summary["swelling"];
         assert!(
             s["end_reason"].as_str().unwrap().contains("swollen"),

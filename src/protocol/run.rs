@@ -381,8 +381,8 @@ fn continue_run(
     } else {
         None
     };
+    // `config.toml` was written when the run started (run_compaction), with `run.json`.
     let toml = &checkpoints.base.config_toml;
-    write_atomic(&dir.join("config.toml"), toml.as_bytes())?;
     let summary = RunSummary {
         name: cfg.name.clone(),
         tabletdem_version: env!("CARGO_PKG_VERSION"),
