@@ -6,20 +6,28 @@ mod common;
 use tabletdem::config::Setup;
 use tabletdem::engine::{Device, Simulation};
 use tabletdem::protocol::compaction::compact;
-use tabletdem::protocol::disintegration::{disintegrate, SwellOutcome};
+use tabletdem::protocol::checkpoint::{Checkpoints, NoCheckpoints};
+use tabletdem::protocol::disintegration::{
+    disintegrate, disintegrate_resumable, DisintegrationStart, DisintegrationState, SwellOutcome,
+};
 use tabletdem::protocol::packing::generate_packing;
 
 /// A 300-sphere tablet of `material`, compacted quickly, with a swelling stage of `end` s at
 /// time scaling 1000 (mass scaling 1e4, dt = 1e-6 s: 100 steps per 0.1 s update). The pore
 /// analysis is off: tests/pores.rs covers it.
 fn setup(material: &str, front: &str, end: f64) -> Setup {
+    setup_with(material, front, end, "")
+}
+
+/// [`setup`] with `extra` lines in `[swelling]`.
+fn setup_with(material: &str, front: &str, end: f64, extra: &str) -> Setup {
     common::setup(&common::fast_tablet_toml(
         &format!(r#"{{ material = "{material}", count = 300 }}"#),
         0.3e-3,
         "time_scaling = 1e3",
         &format!(
             "[swelling]\ncoupling = \"time_scaled\"\nfront = {front}\nupdate_interval_s = 0.1\n\
-             output_interval_s = 0.5\nend_time_s = {end}\n[analysis]\nenabled = false"
+             output_interval_s = 0.5\nend_time_s = {end}\n{extra}\n[analysis]\nenabled = false"
         ),
     ))
 }
@@ -127,4 +135,138 @@ fn cpu_and_gpu_disintegration_agree() {
         );
     }
     assert_eq!(gpu.summary.backend, "gpu");
+}
+
+/// The tablet with its `n` highest spheres flung straight up at `speed_m_per_s`.
+fn flung(mut sim: Simulation, n: usize, speed_m_per_s: f64) -> Simulation {
+    let p = &mut sim.particles;
+    let mut order: Vec<usize> = (0..p.len()).collect();
+    order.sort_by(|&a, &b| (p.pos[b].z + p.radius[b]).total_cmp(&(p.pos[a].z + p.radius[a])));
+    for &i in &order[..n] {
+        p.vel[i].z = speed_m_per_s;
+    }
+    sim
+}
+
+#[test]
+fn eroded_spheres_carried_off_are_counted_and_the_tablet_goes_on_as_it_was() {
+    // Five top spheres flung up at 1 m/s (100 µm per 0.1-s update at this time scaling)
+    // leave the tablet within a few updates. Kept, they stay in the simulation as eroded;
+    // carried off, they are removed once a largest diameter beyond the tablet's cylinder
+    // and counted as eroded — and since a sphere that far touches nothing, the tablet
+    // itself steps on bit for bit as in the run that keeps them.
+    let front = r#"{ preset = "ph101_eps22" }"#;
+    let kept_setup = setup("PH101", front, 1.5);
+    let off_setup = setup_with("PH101", front, 1.5, r#"eroded = "carried_off""#);
+    let tablet = flung(ejected(&kept_setup), 5, 1.0);
+    let n = tablet.particles.len();
+    let kept = disintegrate(&kept_setup, tablet.clone(), &Device::Cpu, false).unwrap();
+    let mut every_output = Capture(Vec::new());
+    let off = disintegrate_resumable(
+        &off_setup,
+        DisintegrationStart::Tablet(Box::new(tablet)),
+        &Device::Cpu,
+        false,
+        &mut every_output,
+    )
+    .unwrap();
+    assert_eq!(kept.summary.eroded_spheres, "kept");
+    assert_eq!(off.summary.eroded_spheres, "carried_off");
+    assert_eq!(kept.summary.carried_off_count, 0);
+    assert_eq!(kept.sim.particles.len(), n);
+    let gone = off.summary.carried_off_count;
+    assert!(gone >= 5, "the flung spheres are carried off ({gone})");
+    assert_eq!(off.sim.particles.len(), n - gone);
+    assert_eq!(
+        *column(&off, "carried_off_count").last().unwrap(),
+        gone as f64
+    );
+    assert!(
+        kept.summary.final_eroded_count >= 5,
+        "kept, they are eroded"
+    );
+    for name in ["height_m", "swelling", "porosity", "eroded_count", "rattlers"] {
+        assert_eq!(column(&kept, name), column(&off, name), "{name}");
+    }
+    // A wetted sphere gains the water it takes up: kept, the flung ones go on swelling;
+    // carried off, their mass is counted as it was when they left.
+    let (ek, eo) = (column(&kept, "eroded_fraction"), column(&off, "eroded_fraction"));
+    let (ck, co) = (
+        column(&kept, "largest_cluster_fraction"),
+        column(&off, "largest_cluster_fraction"),
+    );
+    for k in 0..ek.len() {
+        assert!(eo[k] <= ek[k] + 1e-12 && co[k] >= ck[k] - 1e-12, "output {k}");
+    }
+    assert!(*eo.last().unwrap() > 0.0);
+    let fraction = off.summary.carried_off_fraction;
+    assert!(fraction > 0.0 && fraction <= kept.summary.final_eroded_fraction + 1e-12);
+    // A checkpoint taken after spheres were carried off (its state holds fewer than the
+    // packing) resumes to the same outputs, bit for bit.
+    let state = every_output
+        .0
+        .iter()
+        .find(|st| st.carried_off().count > 0)
+        .expect("a checkpoint after a carry-off");
+    assert!(state.sim.particles.len() < n);
+    let file = tabletdem::io::checkpoint::encode(state).unwrap();
+    let state: DisintegrationState = tabletdem::io::checkpoint::decode(&file, "test").unwrap();
+    let resumed = disintegrate_resumable(
+        &off_setup,
+        DisintegrationStart::Resume(Box::new(state)),
+        &Device::Cpu,
+        false,
+        &mut NoCheckpoints,
+    )
+    .unwrap();
+    assert_eq!(resumed.series.rows, off.series.rows);
+    assert_eq!(resumed.summary.carried_off_count, gone);
+}
+
+/// Keeps the state of every output.
+struct Capture(Vec<DisintegrationState>);
+
+impl Checkpoints<DisintegrationState> for Capture {
+    fn due(&mut self) -> bool {
+        true
+    }
+
+    fn save(&mut self, state: DisintegrationState) -> tabletdem::error::Result<()> {
+        self.0.push(state);
+        Ok(())
+    }
+}
+
+#[test]
+fn the_gpu_carries_off_the_same_spheres() {
+    let Some(device) = common::gpu_device() else {
+        return;
+    };
+    let s = setup_with(
+        "PH101",
+        r#"{ preset = "ph101_eps22" }"#,
+        1.5,
+        r#"eroded = "carried_off""#,
+    );
+    let tablet = flung(ejected(&s), 5, 1.0);
+    let cpu = disintegrate(&s, tablet.clone(), &Device::Cpu, false).unwrap();
+    let gpu = disintegrate(&s, tablet, &device, false).unwrap();
+    assert!(cpu.summary.carried_off_count >= 5);
+    assert_eq!(
+        column(&cpu, "carried_off_count"),
+        column(&gpu, "carried_off_count"),
+        "carried off at the same outputs"
+    );
+    assert_eq!(gpu.sim.particles.len(), cpu.sim.particles.len());
+    for (k, (a, b)) in column(&cpu, "height_m")
+        .iter()
+        .zip(&column(&gpu, "height_m"))
+        .enumerate()
+    {
+        // The tolerance of cpu_and_gpu_disintegration_agree.
+        assert!(
+            (a - b).abs() <= 0.01 * a,
+            "output {k}: H {a} (CPU) vs {b} (GPU)"
+        );
+    }
 }

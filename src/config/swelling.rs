@@ -256,6 +256,7 @@ impl Config {
             water_density_kg_per_m3: sw.water_density_kg_per_m3,
             breakup_cluster_fraction: sw.breakup_cluster_fraction,
             tc_s: tc,
+            eroded: sw.eroded,
         }))
     }
 }

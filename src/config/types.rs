@@ -418,7 +418,37 @@ pub struct SwellingSpec {
     /// force ratio alone lets through). Unset: the force ratio alone decides.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub relax_max_speed_m_per_s: Option<f64>,
+    /// What becomes of spheres that leave the tablet (docs/disintegration.md).
+    pub eroded: ErodedKind,
 }
+
+/// What becomes of eroded spheres during disintegration.
+#[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ErodedKind {
+    /// They stay in the simulation, reported (they may touch the tablet again and rejoin).
+    Kept,
+    /// Once one lies more than [`CARRY_OFF_GAP_DIAMETERS`] largest diameters outside the
+    /// tablet's cylinder it is removed and counted, as the article's flow cell carries
+    /// eroded particles off.
+    CarriedOff,
+}
+
+impl ErodedKind {
+    /// The config's name of the choice.
+    pub fn name(self) -> &'static str {
+        match self {
+            ErodedKind::Kept => "kept",
+            ErodedKind::CarriedOff => "carried_off",
+        }
+    }
+}
+
+/// How far outside the tablet's cylinder an eroded sphere's centre must be, in largest
+/// sphere diameters, before `swelling.eroded = "carried_off"` removes it. An eroded sphere
+/// touches no sphere of the largest cluster already; one diameter more means it is on its
+/// way off, not one that lies loose at the surface and may settle back onto the tablet.
+pub const CARRY_OFF_GAP_DIAMETERS: f64 = 1.0;
 
 /// The coupling of the swelling clock and the mechanics (SPEC §9.1).
 #[derive(Debug, Clone, Copy, Deserialize, Serialize, PartialEq, Eq)]
@@ -449,6 +479,7 @@ impl Default for SwellingSpec {
             relax_check_steps: DEFAULT_RELAX_CHECK_STEPS,
             relax_max_steps: DEFAULT_RELAX_MAX_STEPS,
             relax_max_speed_m_per_s: None,
+            eroded: ErodedKind::Kept,
         }
     }
 }
@@ -528,6 +559,8 @@ pub struct SwellingSetup {
     pub breakup_cluster_fraction: f64,
     /// Critical step of the swelling stage (dry masses × its mass scaling).
     pub tc_s: f64,
+    /// What becomes of eroded spheres.
+    pub eroded: ErodedKind,
 }
 
 /// A material with every property resolved, in SI units.

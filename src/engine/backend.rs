@@ -98,6 +98,8 @@ pub struct Engine<'d> {
     synced: bool,
     punch: Option<PunchControl>,
     control: ControlState,
+    /// The largest radius and skin of [`Engine::set_max_radius`], if it was called.
+    max_radius: Option<(f64, f64)>,
 }
 
 impl<'d> Engine<'d> {
@@ -126,6 +128,7 @@ impl<'d> Engine<'d> {
             synced: true,
             punch,
             control,
+            max_radius: None,
         })
     }
 
@@ -240,8 +243,24 @@ impl<'d> Engine<'d> {
     /// is sized once for them; the CPU sizes its cells at every rebuild).
     pub fn set_max_radius(&mut self, radius_m: f64, skin_m: f64) -> Result<()> {
         self.sync()?;
+        self.max_radius = Some((radius_m, skin_m));
         if let Some((gpu, g)) = &mut self.gpu {
             g.set_max_radius(gpu, radius_m, skin_m, &self.sim.particles.pos);
+        }
+        Ok(())
+    }
+
+    /// Removes the particles `keep` marks false ([`Simulation::keeping`]); the others are
+    /// renumbered in their order. On the GPU the state is uploaded again (a rare event:
+    /// spheres carried off the tablet).
+    pub fn remove_particles(&mut self, keep: &[bool]) -> Result<()> {
+        let kept = self.sync()?.keeping(keep);
+        self.sim = kept;
+        if let Some((gpu, g)) = &mut self.gpu {
+            *g = GpuSimulation::upload(gpu, &self.sim, self.punch.as_ref(), &self.control)?;
+            if let Some((radius_m, skin_m)) = self.max_radius {
+                g.set_max_radius(gpu, radius_m, skin_m, &self.sim.particles.pos);
+            }
         }
         Ok(())
     }

@@ -99,6 +99,25 @@ impl Simulation {
         }
     }
 
+    /// This simulation without the particles `keep` marks false (spheres carried off): the
+    /// others renumbered in their order (ids again the indices), their wall histories and
+    /// the neighbour entries among them with their histories kept, so that the kept
+    /// particles step on as they would have with the others far away.
+    pub fn keeping(&self, keep: &[bool]) -> Simulation {
+        let order: Vec<usize> = (0..keep.len()).filter(|&i| keep[i]).collect();
+        let state = SimState {
+            particles: self.particles.permuted(&order),
+            walls: self.walls,
+            wall_history: order.iter().map(|&i| self.wall_history[i]).collect(),
+            neighbours: self.neighbours.keeping(keep),
+            params: self.params,
+            wall_totals: self.wall_totals,
+            time_s: self.time_s,
+            steps: self.steps,
+        };
+        Simulation::from_state(state, self.pairs.clone())
+    }
+
     /// The simulation of a checkpointed state with the pair table `pairs`; no rebuild, so
     /// it continues exactly where the state was taken.
     pub fn from_state(state: SimState, pairs: PairTable) -> Simulation {

@@ -287,6 +287,38 @@ impl NeighbourList {
             e.history = ContactHistory::default();
         }
     }
+
+    /// This list without the particles `keep` marks false: the rows and the entries of
+    /// the others, partners renumbered to the kept particles' new indices (their order,
+    /// so the rows stay sorted by partner), every kept pair's history as it was.
+    pub fn keeping(&self, keep: &[bool]) -> NeighbourList {
+        let mut new_index = vec![u32::MAX; keep.len()];
+        let mut kept = 0u32;
+        for (i, _) in keep.iter().enumerate().filter(|(_, &k)| k) {
+            new_index[i] = kept;
+            kept += 1;
+        }
+        let mut list = NeighbourList {
+            offsets: vec![0],
+            builds: self.builds,
+            ..Default::default()
+        };
+        for i in (0..keep.len()).filter(|&i| keep[i]) {
+            for e in self.of(i) {
+                let partner = new_index[e.partner as usize];
+                if partner != u32::MAX {
+                    list.entries.push(NeighbourEntry {
+                        partner,
+                        history: e.history,
+                    });
+                }
+            }
+            list.offsets.push(list.entries.len() as u32);
+            list.ref_pos.push(self.ref_pos[i]);
+            list.ref_radius.push(self.ref_radius[i]);
+        }
+        list
+    }
 }
 
 /// Forces of one step.

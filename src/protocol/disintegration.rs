@@ -14,7 +14,7 @@ use crate::analysis::maps::{try_porosity_maps, PorosityMaps};
 use crate::analysis::maps_gpu::porosity_maps_gpu;
 use crate::analysis::porosity::{voxel_porosity, Region};
 use crate::analysis::study::{PoreStudy, TabletState};
-use crate::config::{Coupling, Setup, SwellingSetup};
+use crate::config::{Coupling, ErodedKind, Setup, SwellingSetup, CARRY_OFF_GAP_DIAMETERS};
 use crate::engine::control::ControlState;
 use crate::engine::state::{SwellStep, DIE_WALL, LOWER_PUNCH, UPPER_PUNCH};
 use crate::engine::{Device, Engine, SimState, Simulation};
@@ -31,7 +31,7 @@ use crate::protocol::frames::{normal_force_stats, particle_frame};
 use crate::protocol::progress::Progress;
 
 /// Columns of the swelling time series.
-pub const SWELL_COLUMNS: [&str; 30] = [
+pub const SWELL_COLUMNS: [&str; 31] = [
     "t_s",
     "t_sim_s",
     "t_star",
@@ -62,6 +62,7 @@ pub const SWELL_COLUMNS: [&str; 30] = [
     "wetted_porosity_hd",
     "rattlers",
     "largest_cluster_fraction",
+    "carried_off_count",
 ];
 
 /// Index of a column of [`SWELL_COLUMNS`].
@@ -118,8 +119,15 @@ pub struct SwellSummary {
     pub capped_updates: u64,
     /// Spheres outside the tablet (its largest contact cluster) at the end.
     pub final_eroded_count: usize,
-    /// Farthest an eroded sphere's centre got from the tablet's envelope over the run (m).
+    /// Farthest an eroded sphere's centre got from the tablet's envelope over the run (m;
+    /// of the spheres still in the simulation at an output).
     pub eroded_max_distance_m: f64,
+    /// `"kept"` or `"carried_off"` (`swelling.eroded`).
+    pub eroded_spheres: &'static str,
+    /// Spheres carried off over the run (included in `final_eroded_count`), and their
+    /// fraction of the tablet's mass.
+    pub carried_off_count: usize,
+    pub carried_off_fraction: f64,
     pub dt_s: f64,
     pub mass_scaling: f64,
     pub time_scaling: f64,
@@ -189,10 +197,20 @@ pub struct TabletBody {
     pub max_speed_m_per_s: f64,
 }
 
-impl TabletBody {
-    /// Measures the tablet of a state; `base_z_m` is the punch face, `die_radius_m` sets
-    /// the top surface's measuring disc (SPEC §9), `voxel_m` the profiles' resolution.
-    pub fn of(sim: &Simulation, base_z_m: f64, die_radius_m: f64, voxel_m: f64) -> TabletBody {
+/// Who belongs to the tablet: its largest contact cluster, the cylinder that cluster sets
+/// (its r99 radius, from the punch to its top surface) and the spheres inside it.
+struct Membership {
+    in_cluster: Vec<bool>,
+    member: Vec<bool>,
+    clusters: usize,
+    radius_m: f64,
+    height_m: f64,
+    base_z_m: f64,
+    top_z_m: f64,
+}
+
+impl Membership {
+    fn of(sim: &Simulation, base_z_m: f64, die_radius_m: f64) -> Membership {
         let p = &sim.particles;
         let clusters = contact_clusters(p, &sim.neighbours);
         let in_cluster = clusters.largest_mask();
@@ -203,30 +221,81 @@ impl TabletBody {
                 .unzip();
             body_volume(&pos, &radius, base_z_m, die_radius_m)
         };
-        let top = if height_m.is_finite() {
+        let top_z_m = if height_m.is_finite() {
             base_z_m + height_m
         } else {
             base_z_m
         };
-        // How far a centre lies outside the cluster's cylinder (0 inside).
-        let outside = |c: DVec3| {
-            let radial = (c.truncate().length() - radius_m).max(0.0);
-            let axial = (c.z - top).max(base_z_m - c.z).max(0.0);
-            radial.hypot(axial)
+        let mut m = Membership {
+            member: Vec::new(),
+            in_cluster,
+            clusters: clusters.sizes.len(),
+            radius_m,
+            height_m,
+            base_z_m,
+            top_z_m,
         };
-        let member: Vec<bool> = (0..p.len())
-            .map(|i| in_cluster[i] || outside(p.pos[i]) == 0.0)
+        m.member = (0..p.len())
+            .map(|i| m.in_cluster[i] || m.outside(p.pos[i]) == 0.0)
             .collect();
-        let total_mass: f64 = p.mass.iter().sum();
-        let fraction = |m: f64| {
+        m
+    }
+
+    /// How far a centre lies outside the cluster's cylinder (0 inside).
+    fn outside(&self, c: DVec3) -> f64 {
+        let radial = (c.truncate().length() - self.radius_m).max(0.0);
+        let axial = (c.z - self.top_z_m).max(self.base_z_m - c.z).max(0.0);
+        radial.hypot(axial)
+    }
+}
+
+/// Spheres carried off the tablet so far (`swelling.eroded = "carried_off"`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct CarriedOff {
+    pub count: usize,
+    /// Their true mass (kg).
+    pub mass_kg: f64,
+}
+
+/// The spheres to carry off now, as the mask of those that stay (`None` when none leaves):
+/// every eroded sphere (not a member of the tablet) whose centre lies more than
+/// [`CARRY_OFF_GAP_DIAMETERS`] largest diameters outside the tablet's cylinder.
+pub fn carry_off(sim: &Simulation, base_z_m: f64, die_radius_m: f64) -> Option<Vec<bool>> {
+    let p = &sim.particles;
+    let body = Membership::of(sim, base_z_m, die_radius_m);
+    let gap = CARRY_OFF_GAP_DIAMETERS * 2.0 * p.radius.iter().copied().fold(0.0, f64::max);
+    let keep: Vec<bool> = (0..p.len())
+        .map(|i| body.member[i] || body.outside(p.pos[i]) <= gap)
+        .collect();
+    keep.contains(&false).then_some(keep)
+}
+
+impl TabletBody {
+    /// Measures the tablet of a state; `base_z_m` is the punch face, `die_radius_m` sets
+    /// the top surface's measuring disc (SPEC §9), `voxel_m` the profiles' resolution;
+    /// `gone` are the spheres carried off before (counted as eroded, their mass as part of
+    /// the tablet's for the fractions).
+    pub fn of(
+        sim: &Simulation,
+        base_z_m: f64,
+        die_radius_m: f64,
+        voxel_m: f64,
+        gone: CarriedOff,
+    ) -> TabletBody {
+        let p = &sim.particles;
+        let m = Membership::of(sim, base_z_m, die_radius_m);
+        let (in_cluster, member) = (&m.in_cluster, &m.member);
+        let (radius_m, height_m) = (m.radius_m, m.height_m);
+        let total_mass: f64 = p.mass.iter().sum::<f64>() + gone.mass_kg;
+        let fraction = |mass: f64| {
             if total_mass > 0.0 {
-                m / total_mass
+                mass / total_mass
             } else {
                 0.0
             }
         };
-        let (mut cluster_mass, mut eroded_mass, mut far) = (0.0, 0.0, 0.0f64);
-        let (mut rattlers, mut eroded_count) = (0, 0);
+        let (mut cluster_mass, mut eroded_mass, mut far) = (0.0, gone.mass_kg, 0.0f64);
+        let (mut rattlers, mut eroded_count) = (0, gone.count);
         let (mut kinetic_energy_j, mut max_speed_m_per_s) = (0.0, 0.0f64);
         for i in 0..p.len() {
             if in_cluster[i] {
@@ -236,7 +305,7 @@ impl TabletBody {
             } else {
                 eroded_count += 1;
                 eroded_mass += p.mass[i];
-                far = far.max(outside(p.pos[i]));
+                far = far.max(m.outside(p.pos[i]));
             }
             if member[i] {
                 kinetic_energy_j += 0.5 * p.mass[i] * p.vel[i].length_squared()
@@ -250,12 +319,12 @@ impl TabletBody {
             .unzip();
         let half_density = half_density_envelope(&pos, &radius, base_z_m, voxel_m);
         TabletBody {
-            member,
+            member: m.member,
             pos,
             radius,
             radius_m,
             height_m,
-            clusters: clusters.sizes.len(),
+            clusters: m.clusters,
             largest_cluster_fraction: fraction(cluster_mass),
             rattlers,
             eroded_count,
@@ -374,6 +443,8 @@ pub struct DisintegrationState {
     frames: Vec<ParticleFrame>,
     last_output_t: f64,
     rows: Vec<Vec<f64>>,
+    /// Spheres carried off so far.
+    carried: CarriedOff,
 }
 
 impl DisintegrationState {
@@ -389,6 +460,12 @@ impl DisintegrationState {
         setup
             .swelling()
             .map_or(f64::NAN, |sw| self.update as f64 * sw.update_interval_s)
+    }
+
+    /// Spheres carried off the tablet so far: the state holds that many fewer than the
+    /// run's packing.
+    pub fn carried_off(&self) -> CarriedOff {
+        self.carried
     }
 
     /// Initial tablet height H0 and the D that defines T*.
@@ -481,7 +558,13 @@ fn start_swelling(setup: &Setup, sim: &mut Simulation, sw: &SwellingSetup) -> Re
         let p = &mut sim.particles;
         place_on_punch(&mut p.pos, &p.radius, base)
     };
-    let body = TabletBody::of(sim, base, die_r, setup.config.numerics.porosity_voxel_m);
+    let body = TabletBody::of(
+        sim,
+        base,
+        die_r,
+        setup.config.numerics.porosity_voxel_m,
+        CarriedOff::default(),
+    );
     let (r0_tablet, h0) = (body.radius_m, body.height_m);
     let h0_hd = body.half_density.map_or(f64::NAN, |e| e.height_m);
     // NaN (no measurable top surface) fails this test too.
@@ -542,8 +625,17 @@ pub fn disintegrate_resumable(
         .copied()
         .collect();
     let mut series = Series::new(&SWELL_COLUMNS);
-    let (sim, st, mut study, mut snapshots, mut frames, mut last_output_t, mut update, mut run) =
-        match start {
+    let (
+        sim,
+        st,
+        mut study,
+        mut snapshots,
+        mut frames,
+        mut last_output_t,
+        mut update,
+        mut run,
+        mut carried,
+    ) = match start {
             DisintegrationStart::Tablet(sim) => {
                 let mut sim = *sim;
                 let st = start_swelling(setup, &mut sim, &sw)?;
@@ -579,6 +671,7 @@ pub fn disintegrate_resumable(
                     0.0,
                     0u64,
                     RunRelax::default(),
+                    CarriedOff::default(),
                 )
             }
             DisintegrationStart::Resume(state) => {
@@ -595,6 +688,7 @@ pub fn disintegrate_resumable(
                     s.last_output_t,
                     s.update,
                     s.relaxations,
+                    s.carried,
                 )
             }
         };
@@ -644,6 +738,19 @@ pub fn disintegrate_resumable(
         };
         since_output.add(&relaxed);
         run.add(&relaxed);
+        if sw.eroded == ErodedKind::CarriedOff {
+            // Checked at every update (a read-back), not at outputs only: a sphere flung
+            // off the top must not coast on until the next output.
+            let sim = engine.sync()?;
+            if let Some(keep) = carry_off(sim, base, die_r) {
+                let p = &sim.particles;
+                for i in (0..p.len()).filter(|&i| !keep[i]) {
+                    carried.count += 1;
+                    carried.mass_kg += p.mass[i];
+                }
+                engine.remove_particles(&keep)?;
+            }
+        }
         let at_end = t >= sw.end_time_s - 1e-9 * interval;
         // Once the front has passed the base, the run ends at the first update at which
         // every particle is fully swollen: checked at every update (a read-back), not at
@@ -660,7 +767,7 @@ pub fn disintegrate_resumable(
             )));
         }
         let p = &sim.particles;
-        let body = TabletBody::of(sim, base, die_r, voxel);
+        let body = TabletBody::of(sim, base, die_r, voxel, carried);
         let (radius, height) = (body.radius_m, body.height_m);
         let wetted: Vec<usize> = (0..p.len()).filter(|&i| p.wetted[i]).collect();
         let q = |i: usize| {
@@ -773,6 +880,7 @@ pub fn disintegrate_resumable(
             wetted_porosity_hd,
             body.rattlers as f64,
             body.largest_cluster_fraction,
+            carried.count as f64,
         ]);
         since_output = RunRelax::default();
         progress.update(update, || {
@@ -802,12 +910,14 @@ pub fn disintegrate_resumable(
                 frames: frames.clone(),
                 last_output_t,
                 rows: series.rows.clone(),
+                carried,
             };
             checkpoints.save(state)?;
         }
     }
     progress.finish();
     let sim = engine.into_simulation()?;
+    let tablet_mass_kg = sim.particles.mass.iter().sum::<f64>() + carried.mass_kg;
     // Normalised swelling: ΔH/H0 over its maximum.
     let k_sw = 5;
     let swelling: Vec<f64> = series.rows.iter().map(|r| r[k_sw]).collect();
@@ -873,6 +983,13 @@ pub fn disintegrate_resumable(
             .iter()
             .map(|r| r[column("eroded_max_distance_m")])
             .fold(0.0, f64::max),
+        eroded_spheres: sw.eroded.name(),
+        carried_off_count: carried.count,
+        carried_off_fraction: if tablet_mass_kg > 0.0 {
+            carried.mass_kg / tablet_mass_kg
+        } else {
+            0.0
+        },
         dt_s: sw.dt_s,
         mass_scaling: sw.mass_scaling,
         time_scaling: sw.time_scaling,

@@ -219,9 +219,19 @@ impl RunCheckpoint {
         };
         let p = &sim.particles;
         let n = p.pos.len();
-        if n != self.packing.particles {
+        // A disintegration that carries eroded spheres off holds that many fewer.
+        let carried = match &self.stage {
+            Stage::Compaction(_) => 0,
+            Stage::Disintegration(d) => d.carried_off().count,
+        };
+        if n + carried != self.packing.particles {
             return Err(bad(format!(
-                "{n} particles, the run's packing has {}",
+                "{n} particles{}, the run's packing has {}",
+                if carried > 0 {
+                    format!(" and {carried} carried off")
+                } else {
+                    String::new()
+                },
                 self.packing.particles
             )));
         }

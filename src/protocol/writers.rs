@@ -57,9 +57,14 @@ pub fn write_swelling_csv(
             match s.coupling {
                 crate::config::Coupling::Equilibrium(r) => format!(
                     "equilibrium coupling: relaxed after every update to \
-                     sum|F_net|/sum|F_contact| <= {:e} (drag {} 1/s, checked every {} steps, \
+                     sum|F_net|/sum|F_contact| <= {:e}{} (drag {} 1/s, checked every {} steps, \
                      at most {} steps; t_sim_s is steps x dt)",
-                    r.unbalanced_force, r.drag_rate_per_s, r.check_steps, r.max_steps
+                    r.unbalanced_force,
+                    r.max_speed_m_per_s
+                        .map_or(String::new(), |v| format!(" and no sphere faster than {v:e} m/s")),
+                    r.drag_rate_per_s,
+                    r.check_steps,
+                    r.max_steps
                 ),
                 crate::config::Coupling::TimeScaled { .. } => format!(
                     "time_scaling = {} (t_s is process time = time_scaling × t_sim_s)",
@@ -70,10 +75,19 @@ pub fn write_swelling_csv(
             s.front.a_mm,
             s.front.b
         ),
-        "the tablet is its largest contact cluster and the rattlers in its cylinder; \
-         eroded = every other sphere; _hd columns: its half-density envelope \
-         (docs/disintegration.md)"
-            .to_string(),
+        format!(
+            "the tablet is its largest contact cluster and the rattlers in its cylinder; \
+             eroded = every other sphere ({}); _hd columns: its half-density envelope \
+             (docs/disintegration.md)",
+            match s.eroded {
+                crate::config::ErodedKind::Kept => "kept in the simulation".to_string(),
+                crate::config::ErodedKind::CarriedOff => format!(
+                    "carried off once {} largest diameter(s) outside the tablet's cylinder, \
+                     counted in carried_off_count",
+                    crate::config::CARRY_OFF_GAP_DIAMETERS
+                ),
+            }
+        ),
         format!(
             "H0 = {h0:e} m, T* = t·D/H0² with D = {d_main:e} m²/s; wetted_porosity is NaN while \
              the wetted slab is thinner than one voxel"
