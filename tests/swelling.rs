@@ -5,8 +5,8 @@ mod common;
 
 use tabletdem::config::Setup;
 use tabletdem::engine::{Device, Simulation};
-use tabletdem::protocol::compaction::compact;
 use tabletdem::protocol::checkpoint::{Checkpoints, NoCheckpoints};
+use tabletdem::protocol::compaction::compact;
 use tabletdem::protocol::disintegration::{
     disintegrate, disintegrate_resumable, DisintegrationStart, DisintegrationState, SwellOutcome,
 };
@@ -185,18 +185,30 @@ fn eroded_spheres_carried_off_are_counted_and_the_tablet_goes_on_as_it_was() {
         kept.summary.final_eroded_count >= 5,
         "kept, they are eroded"
     );
-    for name in ["height_m", "swelling", "porosity", "eroded_count", "rattlers"] {
+    for name in [
+        "height_m",
+        "swelling",
+        "porosity",
+        "eroded_count",
+        "rattlers",
+    ] {
         assert_eq!(column(&kept, name), column(&off, name), "{name}");
     }
     // A wetted sphere gains the water it takes up: kept, the flung ones go on swelling;
     // carried off, their mass is counted as it was when they left.
-    let (ek, eo) = (column(&kept, "eroded_fraction"), column(&off, "eroded_fraction"));
+    let (ek, eo) = (
+        column(&kept, "eroded_fraction"),
+        column(&off, "eroded_fraction"),
+    );
     let (ck, co) = (
         column(&kept, "largest_cluster_fraction"),
         column(&off, "largest_cluster_fraction"),
     );
     for k in 0..ek.len() {
-        assert!(eo[k] <= ek[k] + 1e-12 && co[k] >= ck[k] - 1e-12, "output {k}");
+        assert!(
+            eo[k] <= ek[k] + 1e-12 && co[k] >= ck[k] - 1e-12,
+            "output {k}"
+        );
     }
     assert!(*eo.last().unwrap() > 0.0);
     let fraction = off.summary.carried_off_fraction;

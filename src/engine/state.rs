@@ -293,10 +293,8 @@ impl NeighbourList {
     /// so the rows stay sorted by partner), every kept pair's history as it was.
     pub fn keeping(&self, keep: &[bool]) -> NeighbourList {
         let mut new_index = vec![u32::MAX; keep.len()];
-        let mut kept = 0u32;
-        for (i, _) in keep.iter().enumerate().filter(|(_, &k)| k) {
-            new_index[i] = kept;
-            kept += 1;
+        for (new, i) in (0..keep.len()).filter(|&i| keep[i]).enumerate() {
+            new_index[i] = new as u32;
         }
         let mut list = NeighbourList {
             offsets: vec![0],

@@ -636,62 +636,62 @@ pub fn disintegrate_resumable(
         mut run,
         mut carried,
     ) = match start {
-            DisintegrationStart::Tablet(sim) => {
-                let mut sim = *sim;
-                let st = start_swelling(setup, &mut sim, &sw)?;
-                let mut study = analysis
-                    .enabled
-                    .then(|| PoreStudy::new(analysis.clone(), voxel));
-                let mut snapshots = Vec::new();
-                if let Some(study) = &mut study {
-                    let snap = Snapshot {
-                        time_s: 0.0,
-                        pos: sim.particles.pos.clone(),
-                        radius: sim.particles.radius.clone(),
-                        material: sim.particles.material.clone(),
-                        base_z_m: st.base,
-                        top_z_m: st.top0,
-                        radius_m: st.r0_tablet,
-                        front_z_m: None,
-                        front_depth_m: 0.0,
-                    };
-                    study.observe(&snap.state(), &mut maps)?;
-                    snapshots.push(snap);
-                }
-                let mut frames = Vec::new();
-                if vtu.vtu && !vtu.vtu_times_s.is_empty() {
-                    frames.push(particle_frame(&sim, 0.0, swelling_props));
-                }
-                (
-                    sim,
-                    st,
-                    study,
-                    snapshots,
-                    frames,
-                    0.0,
-                    0u64,
-                    RunRelax::default(),
-                    CarriedOff::default(),
-                )
+        DisintegrationStart::Tablet(sim) => {
+            let mut sim = *sim;
+            let st = start_swelling(setup, &mut sim, &sw)?;
+            let mut study = analysis
+                .enabled
+                .then(|| PoreStudy::new(analysis.clone(), voxel));
+            let mut snapshots = Vec::new();
+            if let Some(study) = &mut study {
+                let snap = Snapshot {
+                    time_s: 0.0,
+                    pos: sim.particles.pos.clone(),
+                    radius: sim.particles.radius.clone(),
+                    material: sim.particles.material.clone(),
+                    base_z_m: st.base,
+                    top_z_m: st.top0,
+                    radius_m: st.r0_tablet,
+                    front_z_m: None,
+                    front_depth_m: 0.0,
+                };
+                study.observe(&snap.state(), &mut maps)?;
+                snapshots.push(snap);
             }
-            DisintegrationStart::Resume(state) => {
-                let s = *state;
-                series.rows = s.rows;
-                let st = s.start;
-                let sim = Simulation::from_state(s.sim, setup.pairs.clone());
-                (
-                    sim,
-                    st,
-                    s.study,
-                    s.snapshots,
-                    s.frames,
-                    s.last_output_t,
-                    s.update,
-                    s.relaxations,
-                    s.carried,
-                )
+            let mut frames = Vec::new();
+            if vtu.vtu && !vtu.vtu_times_s.is_empty() {
+                frames.push(particle_frame(&sim, 0.0, swelling_props));
             }
-        };
+            (
+                sim,
+                st,
+                study,
+                snapshots,
+                frames,
+                0.0,
+                0u64,
+                RunRelax::default(),
+                CarriedOff::default(),
+            )
+        }
+        DisintegrationStart::Resume(state) => {
+            let s = *state;
+            series.rows = s.rows;
+            let st = s.start;
+            let sim = Simulation::from_state(s.sim, setup.pairs.clone());
+            (
+                sim,
+                st,
+                s.study,
+                s.snapshots,
+                s.frames,
+                s.last_output_t,
+                s.update,
+                s.relaxations,
+                s.carried,
+            )
+        }
+    };
     let Start {
         base,
         r0_tablet,

@@ -60,8 +60,9 @@ pub fn write_swelling_csv(
                      sum|F_net|/sum|F_contact| <= {:e}{} (drag {} 1/s, checked every {} steps, \
                      at most {} steps; t_sim_s is steps x dt)",
                     r.unbalanced_force,
-                    r.max_speed_m_per_s
-                        .map_or(String::new(), |v| format!(" and no sphere faster than {v:e} m/s")),
+                    r.max_speed_m_per_s.map_or(String::new(), |v| format!(
+                        " and no sphere faster than {v:e} m/s"
+                    )),
                     r.drag_rate_per_s,
                     r.check_steps,
                     r.max_steps
