@@ -1,6 +1,6 @@
 // Stage 5, reduce: wall forces, wall contact counts, the die's radial force, the largest
 // displacement since the last neighbour build and the force balance (Σ |net force|,
-// Σ |contact force| from force.w), in two passes with a fixed summation order
+// Σ |contact force| from force.w, the fastest particle's speed), in two passes with a fixed summation order
 // (per-workgroup tree, then one workgroup over the partials): deterministic, no float
 // atomics. In a batch each tablet is reduced on its own: its workgroups cover only its
 // particles, in the order of the tablet run alone, and reduce_final runs one workgroup per
@@ -17,11 +17,12 @@
 @group(0) @binding(7) var<storage, read_write> result: array<Reduction>;
 @group(0) @binding(8) var<storage, read> tablets: array<TabletRange>;
 @group(0) @binding(9) var<storage, read> force: array<vec4<f32>>;
+@group(0) @binding(10) var<storage, read> vel: array<vec4<f32>>;
 
 var<workgroup> scratch: array<Reduction, 64>;
 
 fn zero_reduction() -> Reduction {
-    return Reduction(array<vec4<f32>, 3>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0)), 0.0, 0.0, 0.0, 0.0);
+    return Reduction(array<vec4<f32>, 3>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0)), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
 }
 
 fn combine(a: Reduction, b: Reduction) -> Reduction {
@@ -31,6 +32,10 @@ fn combine(a: Reduction, b: Reduction) -> Reduction {
         max(a.max_displacement, b.max_displacement),
         a.net_force + b.net_force,
         a.contact_force + b.contact_force,
+        max(a.max_speed, b.max_speed),
+        0.0,
+        0.0,
+        0.0,
     );
 }
 
@@ -73,6 +78,7 @@ fn reduce_partials(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgr
         r.max_displacement = length(d) + abs(pos_hi[i].w - ref_hi[i].w);
         r.net_force = length(force[i].xyz);
         r.contact_force = force[i].w;
+        r.max_speed = length(vel[i].xyz);
     }
     scratch[lid.x] = r;
     tree(lid.x);

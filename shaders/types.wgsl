@@ -91,9 +91,14 @@ struct Reduction {
     wall: array<vec4<f32>, 3>,
     die_radial: f32,
     max_displacement: f32,
-    // The force balance (engine::state::ForceBalance): Σ |net force| and Σ |contact force|.
+    // The force balance (engine::state::ForceBalance): Σ |net force| and Σ |contact force|,
+    // and the fastest particle's speed.
     net_force: f32,
     contact_force: f32,
+    max_speed: f32,
+    _pad0: f32,
+    _pad1: f32,
+    _pad2: f32,
 }
 
 // The cell grid of the bin stage (mirrors engine::gpu::layout::GpuGrid). Positions outside

@@ -167,6 +167,13 @@ fn the_gpu_force_balance_is_the_cpus() {
             (a.net_n - b.net_n).abs() <= 1e-3 * a.contact_n,
             "after {steps} more steps: CPU {a:?}, GPU {b:?}"
         );
+        // The speeds those net forces make, to the same 1e-3 (the column moves: a bound
+        // that reads zero on either engine would pass anything).
+        assert!(a.max_speed_m_per_s > 0.0);
+        assert!(
+            (a.max_speed_m_per_s - b.max_speed_m_per_s).abs() <= 1e-3 * a.max_speed_m_per_s,
+            "after {steps} more steps: CPU {a:?}, GPU {b:?}"
+        );
     }
 }
 

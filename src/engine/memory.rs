@@ -312,13 +312,13 @@ mod tests {
     fn gpu_estimate_matches_a_hand_count() {
         // 1000 particles: capacity 16 000·1.25 = 20 000 entries of 32 B, two buffers.
         // Particles: 4·16 + 8 + 8 = 80 B. Reference 2·16, offsets 2·1001·4.
-        // Walls 3·32. Forces 5·16 + 16 partials of 64 B. Grid 2·4001·4 + 2·1000·4.
+        // Walls 3·32. Forces 5·16 + 16 partials of 80 B. Grid 2·4001·4 + 2·1000·4.
         // Growth: a 25 000-entry buffer beside the current two.
         let e = gpu_estimate(1000);
         assert_eq!(e.particles, 80_000);
         assert_eq!(e.neighbours, 32_000 + 8008 + 1_280_000);
         assert_eq!(e.wall_histories, 96_000);
-        assert_eq!(e.forces, 80_000 + 16 * 64);
+        assert_eq!(e.forces, 80_000 + 16 * 80);
         assert_eq!(e.cell_grid, 32_008 + 8000);
         assert_eq!(e.rebuild_peak, 800_000);
     }

@@ -230,7 +230,7 @@ impl Simulation {
 
     /// The force balance of the last step's forces (SPEC §9.1's equilibrium criterion).
     pub fn force_balance(&self) -> ForceBalance {
-        cpu::force_balance(&self.forces)
+        cpu::force_balance(&self.forces, &self.particles)
     }
 
     /// Diagnostics of the current state.

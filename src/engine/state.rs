@@ -341,6 +341,9 @@ pub struct ForceBalance {
     pub net_n: f64,
     /// Σ over particles of Σ over their contacts of |contact force| (N).
     pub contact_n: f64,
+    /// The fastest particle's speed after the step (m/s): whether the tablet is at rest,
+    /// not only balanced (`swelling.relax_max_speed_m_per_s`).
+    pub max_speed_m_per_s: f64,
 }
 
 impl ForceBalance {

@@ -29,12 +29,11 @@ pub fn relax(engine: &mut Engine<'_>, r: &Relaxation) -> Result<Relaxed> {
         let n = r.check_steps.min(r.max_steps - steps);
         advance_exactly(engine, n)?;
         steps += n;
-        let unbalanced_force = engine.force_balance()?.ratio();
+        let balance = engine.force_balance()?;
+        let unbalanced_force = balance.ratio();
         let relaxed = unbalanced_force <= r.unbalanced_force
-            && match r.max_speed_m_per_s {
-                Some(v) => fastest_speed(engine)? <= v,
-                None => true,
-            };
+            && r.max_speed_m_per_s
+                .is_none_or(|v| balance.max_speed_m_per_s <= v);
         if relaxed || steps >= r.max_steps {
             return Ok(Relaxed {
                 steps,
@@ -43,16 +42,6 @@ pub fn relax(engine: &mut Engine<'_>, r: &Relaxation) -> Result<Relaxed> {
             });
         }
     }
-}
-
-/// The speed of the fastest particle (m/s), read back from the engine.
-pub fn fastest_speed(engine: &mut Engine<'_>) -> Result<f64> {
-    let sim = engine.sync()?;
-    Ok(sim
-        .particles
-        .vel
-        .iter()
-        .fold(0.0f64, |m, v| m.max(v.length())))
 }
 
 /// Runs exactly `steps` steps (no control stage runs in the disintegration, so nothing may

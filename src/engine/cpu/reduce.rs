@@ -26,13 +26,15 @@ pub fn reduce(forces: &StepForces) -> WallTotals {
     t
 }
 
-/// The force balance of a step's forces, summed in particle order (deterministic).
-pub fn force_balance(forces: &StepForces) -> ForceBalance {
+/// The force balance of a step's forces, summed in particle order (deterministic), and the
+/// fastest particle's speed.
+pub fn force_balance(forces: &StepForces, particles: &Particles) -> ForceBalance {
     let mut b = ForceBalance::default();
     for (f, c) in forces.force.iter().zip(&forces.contact_n) {
         b.net_n += f.length();
         b.contact_n += c;
     }
+    b.max_speed_m_per_s = particles.vel.iter().fold(0.0f64, |m, v| m.max(v.length()));
     b
 }
 

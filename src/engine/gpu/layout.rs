@@ -245,9 +245,12 @@ pub struct GpuReduction {
     pub wall: [[f32; 4]; 3],
     pub die_radial: f32,
     pub max_displacement: f32,
-    /// The force balance: Σ |net force| and Σ |contact force| over the tablet (N).
+    /// The force balance: Σ |net force| and Σ |contact force| over the tablet (N), and
+    /// the fastest particle's speed (m/s).
     pub net_force: f32,
     pub contact_force: f32,
+    pub max_speed: f32,
+    pub _pad: [f32; 3],
 }
 
 /// Mirrors `Grid` in types.wgsl.
@@ -469,7 +472,7 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
             "reduce_partials",
             layout!(GpuReduction, "Reduction", [wall => "wall", die_radial => "die_radial",
                 max_displacement => "max_displacement", net_force => "net_force",
-                contact_force => "contact_force"]),
+                contact_force => "contact_force", max_speed => "max_speed"]),
         ),
         (
             "reduce_partials",
@@ -518,7 +521,7 @@ pub fn rust_layouts() -> Vec<(&'static str, RustLayout)> {
             "control",
             layout!(GpuReduction, "Reduction", [wall => "wall", die_radial => "die_radial",
                 max_displacement => "max_displacement", net_force => "net_force",
-                contact_force => "contact_force"]),
+                contact_force => "contact_force", max_speed => "max_speed"]),
         ),
         (
             "swell_rate",

@@ -217,6 +217,7 @@ pub(super) fn make_binds(gpu: &Gpu, k: &Kernels, b: &Buffers) -> Binds {
                 (6, &b.partials),
                 (8, &b.tablets),
                 (9, &b.force),
+                (10, &b.vel),
             ],
         ),
         reduce_final: k

@@ -94,6 +94,7 @@ impl GpuSimulation {
         Ok(ForceBalance {
             net_n: r.net_force as f64,
             contact_n: r.contact_force as f64,
+            max_speed_m_per_s: r.max_speed as f64,
         })
     }
 }
