@@ -16,18 +16,18 @@ use tabletdem::protocol::packing::generate_packing;
 /// time scaling 1000 (mass scaling 1e4, dt = 1e-6 s: 100 steps per 0.1 s update). The pore
 /// analysis is off: tests/pores.rs covers it.
 fn setup(material: &str, front: &str, end: f64) -> Setup {
-    setup_with(material, front, end, "")
+    setup_with(material, front, end, "", false)
 }
 
-/// [`setup`] with `extra` lines in `[swelling]`.
-fn setup_with(material: &str, front: &str, end: f64, extra: &str) -> Setup {
+/// [`setup`] with `extra` lines in `[swelling]`, and the pore analysis if `pores`.
+fn setup_with(material: &str, front: &str, end: f64, extra: &str, pores: bool) -> Setup {
     common::setup(&common::fast_tablet_toml(
         &format!(r#"{{ material = "{material}", count = 300 }}"#),
         0.3e-3,
         "time_scaling = 1e3",
         &format!(
             "[swelling]\ncoupling = \"time_scaled\"\nfront = {front}\nupdate_interval_s = 0.1\n\
-             output_interval_s = 0.5\nend_time_s = {end}\n{extra}\n[analysis]\nenabled = false"
+             output_interval_s = 0.5\nend_time_s = {end}\n{extra}\n[analysis]\nenabled = {pores}"
         ),
     ))
 }
@@ -156,8 +156,9 @@ fn eroded_spheres_carried_off_are_counted_and_the_tablet_goes_on_as_it_was() {
     // and counted as eroded — and since a sphere that far touches nothing, the tablet
     // itself steps on bit for bit as in the run that keeps them.
     let front = r#"{ preset = "ph101_eps22" }"#;
-    let kept_setup = setup("PH101", front, 1.5);
-    let off_setup = setup_with("PH101", front, 1.5, r#"eroded = "carried_off""#);
+    // With the pore study, which follows its t = 0 pores by their spheres' first indices.
+    let kept_setup = setup_with("PH101", front, 1.5, "", true);
+    let off_setup = setup_with("PH101", front, 1.5, r#"eroded = "carried_off""#, true);
     let tablet = flung(ejected(&kept_setup), 5, 1.0);
     let n = tablet.particles.len();
     let kept = disintegrate(&kept_setup, tablet.clone(), &Device::Cpu, false).unwrap();
@@ -232,6 +233,9 @@ fn eroded_spheres_carried_off_are_counted_and_the_tablet_goes_on_as_it_was() {
     )
     .unwrap();
     assert_eq!(resumed.series.rows, off.series.rows);
+    let pores = |o: &SwellOutcome| o.pores.as_ref().expect("the pore study").records.len();
+    assert_eq!(pores(&off), pores(&kept));
+    assert!(pores(&off) > 1, "analysed after the carry-off too");
     assert_eq!(resumed.summary.carried_off_count, gone);
 }
 
@@ -259,6 +263,7 @@ fn the_gpu_carries_off_the_same_spheres() {
         r#"{ preset = "ph101_eps22" }"#,
         1.5,
         r#"eroded = "carried_off""#,
+        false,
     );
     let tablet = flung(ejected(&s), 5, 1.0);
     let cpu = disintegrate(&s, tablet.clone(), &Device::Cpu, false).unwrap();

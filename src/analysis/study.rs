@@ -149,6 +149,26 @@ pub struct TabletState<'a> {
     pub front_z_m: Option<f64>,
     /// Depth of the front below the initial top surface (m).
     pub front_depth_m: f64,
+    /// The id each centre had in the first analysed state, where spheres have left the
+    /// simulation since (carried off, the others renumbered in their order); empty: the
+    /// index is that id. A followed unit one of whose spheres has left drops out.
+    pub ids: &'a [u32],
+}
+
+impl TabletState<'_> {
+    /// The index of each first-state id in this state (`None` for one that has left), or
+    /// `None` when the index is the id.
+    fn index_of(&self) -> Option<Vec<Option<u32>>> {
+        if self.ids.is_empty() {
+            return None;
+        }
+        let len = self.ids.iter().max().map_or(0, |&m| m as usize + 1);
+        let mut index = vec![None; len];
+        for (i, &id) in self.ids.iter().enumerate() {
+            index[id as usize] = Some(i as u32);
+        }
+        Some(index)
+    }
 }
 
 /// One analysed time.
@@ -253,9 +273,22 @@ impl PoreStudy {
 
     /// PS/PS0 of a followed unit in `state`: the pore of its four particles now over its
     /// diameter at t = 0 (0 when closed, `None` when flat), and the height of the pore centre.
-    fn ratio(&self, f: &Followed, state: &TabletState) -> Option<(f64, f64)> {
-        let c = f.particles.map(|i| state.centres[i as usize]);
-        let r = f.particles.map(|i| state.radii[i as usize]);
+    /// `index_of`: [`TabletState::index_of`]; a unit with a sphere that has left is `None`.
+    fn ratio(
+        &self,
+        f: &Followed,
+        state: &TabletState,
+        index_of: Option<&[Option<u32>]>,
+    ) -> Option<(f64, f64)> {
+        let mut at = [0usize; 4];
+        for (k, &id) in f.particles.iter().enumerate() {
+            at[k] = match index_of {
+                None => id as usize,
+                Some(index) => index.get(id as usize).copied().flatten()? as usize,
+            };
+        }
+        let c = at.map(|i| state.centres[i]);
+        let r = at.map(|i| state.radii[i]);
         let centroid = (c[0] + c[1] + c[2] + c[3]) / 4.0;
         match (pore_body(c, r), self.spec.pore_size) {
             (PoreBody::Flat, _) => None,
@@ -273,8 +306,9 @@ impl PoreStudy {
     /// Analyses `state`. `maps` computes the cumulative porosity maps of a cuboid (CPU or
     /// GPU); it is called only at the map times.
     pub fn observe(&mut self, state: &TabletState, maps: &mut MapsFn) -> Result<&PoreRecord> {
+        let index_of = state.index_of();
         if let Some(f) = self.followed.iter().flat_map(|f| f.particles).max() {
-            if f as usize >= state.centres.len() {
+            if index_of.is_none() && f as usize >= state.centres.len() {
                 return Err(Error::invalid(
                     "particles",
                     state.centres.len(),
@@ -322,7 +356,7 @@ impl PoreStudy {
         let ratios: Vec<(f64, f64)> = self
             .followed
             .iter()
-            .filter_map(|f| self.ratio(f, state))
+            .filter_map(|f| self.ratio(f, state, index_of.as_deref()))
             .collect();
         let spec = &self.spec;
         let (behind, behind_n) = match front {
@@ -495,6 +529,7 @@ mod tests {
             radius_m: 100e-6,
             front_z_m: front,
             front_depth_m: front.map_or(0.0, |f| top - f),
+            ids: &[],
         }
     }
 
@@ -579,6 +614,71 @@ mod tests {
         assert!(later.behind_front_units > 0);
         assert_eq!(study.maps.len(), 1);
         assert_eq!(maps_called.get(), 1);
+    }
+
+    #[test]
+    fn a_sphere_that_left_drops_its_followed_units_and_no_other() {
+        // The FCC block, grown at fixed centres: once without its middle sphere (carried
+        // off, the others renumbered, `ids` naming each one's first index), the PS/PS0
+        // profile holds every followed unit but those with that sphere, each with the
+        // ratio it has in the whole block.
+        let r = 10e-6;
+        let c = fcc(3, r);
+        let r0 = vec![r; c.len()];
+        let r1 = vec![11e-6; c.len()];
+        let spec = AnalysisSpec {
+            profile_times_s: vec![1.0],
+            map_times_s: vec![],
+            ..AnalysisSpec::default()
+        };
+        let mut maps = |p: &[DVec3], r: &[f64], lo: DVec3, hi: DVec3, h: f64| {
+            Ok(porosity_maps(p, r, lo, hi, h))
+        };
+        let gone = c.len() / 2;
+        let ids: Vec<u32> = (0..c.len() as u32)
+            .filter(|&i| i as usize != gone)
+            .collect();
+        let (c_left, r_left): (Vec<DVec3>, Vec<f64>) =
+            ids.iter().map(|&i| (c[i as usize], r1[i as usize])).unzip();
+        let mut whole = PoreStudy::new(spec.clone(), 1e-6);
+        let mut left = PoreStudy::new(spec, 1e-6);
+        for study in [&mut whole, &mut left] {
+            study
+                .observe(&state(0.0, &c, &r0, None), &mut maps)
+                .unwrap();
+        }
+        whole
+            .observe(&state(1.0, &c, &r1, None), &mut maps)
+            .unwrap();
+        let mut after = state(1.0, &c_left, &r_left, None);
+        after.ids = &ids;
+        left.observe(&after, &mut maps).unwrap();
+        let with_gone = left
+            .followed
+            .iter()
+            .filter(|f| f.particles.contains(&(gone as u32)))
+            .count();
+        assert!(with_gone > 0, "the middle sphere bounds followed pores");
+        let (pw, pl) = (&whole.profiles[0], &left.profiles[0]);
+        let total = |p: &RatioProfile| p.units.iter().sum::<usize>();
+        assert_eq!(total(pl), total(pw) - with_gone);
+        let sum = |p: &RatioProfile| -> f64 {
+            p.mean_ratio
+                .iter()
+                .zip(&p.units)
+                .filter(|(_, &n)| n > 0)
+                .map(|(m, &n)| m * n as f64)
+                .sum()
+        };
+        // The dropped units' ratios, from the whole block's spheres.
+        let dropped: f64 = whole
+            .followed
+            .iter()
+            .filter(|f| f.particles.contains(&(gone as u32)))
+            .filter_map(|f| whole.ratio(f, &state(1.0, &c, &r1, None), None))
+            .map(|(ratio, _)| ratio)
+            .sum();
+        assert!((sum(pl) - (sum(pw) - dropped)).abs() < 1e-9 * sum(pw));
     }
 
     #[test]

@@ -40,6 +40,7 @@ impl Snapshot {
             radius_m: self.radius_m,
             front_z_m: self.front_z_m,
             front_depth_m: self.front_depth_m,
+            ids: &[],
         }
     }
 }

@@ -183,7 +183,9 @@ pub fn analyze(opts: &AnalyzeOptions) -> Result<AnalyzeSummary> {
         return Err(Error::Packing {
             path: f.display().to_string(),
             message: format!(
-                "{} spheres, but {} has {}: the snapshots of one analysis must be of one tablet",
+                "{} spheres, but {} has {}: the snapshots of one analysis must be of one tablet \
+                 (a run with swelling.eroded = \"carried_off\" holds fewer spheres after each \
+                 carry-off: analyse such snapshots one at a time)",
                 s.pos.len(),
                 read[0].0.display(),
                 read[0].1.pos.len()

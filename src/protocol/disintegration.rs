@@ -445,6 +445,9 @@ pub struct DisintegrationState {
     rows: Vec<Vec<f64>>,
     /// Spheres carried off so far.
     carried: CarriedOff,
+    /// Each particle's index at the start (its id in the pore study), empty while none has
+    /// been carried off.
+    ids: Vec<u32>,
 }
 
 impl DisintegrationState {
@@ -625,6 +628,8 @@ pub fn disintegrate_resumable(
         .copied()
         .collect();
     let mut series = Series::new(&SWELL_COLUMNS);
+    // Each particle's index at the start, once spheres have been carried off.
+    let mut ids: Vec<u32> = Vec::new();
     let (
         sim,
         st,
@@ -677,6 +682,7 @@ pub fn disintegrate_resumable(
         DisintegrationStart::Resume(state) => {
             let s = *state;
             series.rows = s.rows;
+            ids = s.ids;
             let st = s.start;
             let sim = Simulation::from_state(s.sim, setup.pairs.clone());
             (
@@ -748,6 +754,14 @@ pub fn disintegrate_resumable(
                     carried.count += 1;
                     carried.mass_kg += p.mass[i];
                 }
+                if ids.is_empty() {
+                    ids = (0..p.len() as u32).collect();
+                }
+                ids = ids
+                    .iter()
+                    .zip(&keep)
+                    .filter_map(|(&id, &k)| k.then_some(id))
+                    .collect();
                 engine.remove_particles(&keep)?;
             }
         }
@@ -799,6 +813,7 @@ pub fn disintegrate_resumable(
                     radius_m: radius,
                     front_z_m: Some(front_z),
                     front_depth_m: depth,
+                    ids: &ids,
                 };
                 let record = study.observe(&state, &mut maps)?;
                 analysed = Some((record.porosity, record.porosity_wetted));
@@ -911,6 +926,7 @@ pub fn disintegrate_resumable(
                 last_output_t,
                 rows: series.rows.clone(),
                 carried,
+                ids: ids.clone(),
             };
             checkpoints.save(state)?;
         }
