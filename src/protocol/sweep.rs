@@ -358,7 +358,7 @@ pub struct SweepTable {
 }
 
 /// Columns of the table after the run's name and its keys' values.
-pub const METRIC_COLUMNS: [&str; 20] = [
+pub const METRIC_COLUMNS: [&str; 21] = [
     "peak_pressure_mpa",
     "porosity_peak",
     "porosity_unloaded",
@@ -375,6 +375,7 @@ pub const METRIC_COLUMNS: [&str; 20] = [
     "wetted_porosity_hd_final",
     "mean_pore_diameter_um_final",
     "eroded_fraction_final",
+    "carried_off_count",
     "steps",
     "capped_updates",
     "process_time_s",
@@ -497,6 +498,7 @@ fn run_metrics(rd: &Path) -> Result<Vec<f64>> {
         last("wetted_porosity_hd"),
         get(&["pores", "mean_diameter_um_final"]),
         get(&["swelling", "final_eroded_fraction"]),
+        get(&["swelling", "carried_off_count"]),
         get(&["swelling", "steps"]),
         get(&["swelling", "capped_updates"]),
         get(&["swelling", "process_time_s"]),
