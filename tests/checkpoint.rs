@@ -551,16 +551,15 @@ fn a_gpu_compaction_killed_and_resumed_on_the_gpu_writes_the_uninterrupted_outpu
     });
     child.kill().unwrap();
     child.wait().unwrap();
-    let out = Command::new(BIN)
-        .arg("resume")
-        .arg(&run)
-        .args(["--quiet", "--backend", "gpu"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    finish(
+        Command::new(BIN)
+            .arg("resume")
+            .arg(&run)
+            .args(["--quiet", "--backend", "gpu"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
     );
     // The GPU engine is deterministic and a resumed state is uploaded exactly as it was
     // downloaded: bit for bit here too.
@@ -805,17 +804,14 @@ fn a_forced_run_over_a_stopped_one_resumes_its_own_checkpoint() {
     // Run again over it, stopped early: only its own first checkpoint is there.
     let stderr = stopped_in("compaction", true);
     assert_eq!(checkpoints(&run), vec![1], "{stderr}");
-    let out = Command::new(BIN)
-        .args(["resume", ".", "--quiet", "--backend", "cpu"])
-        .current_dir(run.join("checkpoints"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    finish(
+        Command::new(BIN)
+            .args(["resume", ".", "--quiet", "--backend", "cpu"])
+            .current_dir(run.join("checkpoints"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
     );
     assert_same_outputs(reference(), &run);
 }
