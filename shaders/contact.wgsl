@@ -1,6 +1,7 @@
 // One pair or wall contact: geometry, the Luding normal force, tangential spring with the
 // Coulomb cap, damping and torques. The f32 twin of physics::contact (pair_contact,
-// wall_contact), physics::friction and physics::geometry. Needs types.wgsl, luding.wgsl.
+// wall_contact), physics::friction and physics::geometry. Needs types.wgsl, ds.wgsl (with
+// ds_one set), luding.wgsl.
 
 struct Body {
     radius: f32,
@@ -14,20 +15,37 @@ struct PairOut {
     torque_b: vec3<f32>,
 }
 
-// Stored tangential force rotated into the plane of n, keeping its magnitude.
-fn rotate_into_plane(shear: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
-    let projected = shear - n * dot(n, shear);
-    let len = length(projected);
-    if (len > 0.0) {
-        return projected * (length(shear) / len);
+// The change that rotates the stored tangential force s into the plane of n keeping its
+// magnitude (physics::friction's rotation, minus s): with d = n·s and p = s − n·d,
+// p·|s|/|p| − s = −n·d + p·(|s| − |p|)/|p|, and |s| − |p| = d²/(|s| + |p|). Formed so, the
+// change keeps f32 relative precision however small it is (a sticking contact turns its
+// spring by a tiny angle a step), where the rotated spring minus s would cancel.
+fn rotation_change(s: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
+    let d = dot(n, s);
+    let projected = s - n * d;
+    let len_p = length(projected);
+    if (len_p > 0.0) {
+        return projected * (d * d / ((length(s) + len_p) * len_p)) - n * d;
     }
-    return vec3<f32>(0.0);
+    return -s;
 }
 
 // Tangential update: writes the new spring into e, returns the total tangential force.
+// The spring is stored double-single (shear + shear_lo): the step's change — the rotation
+// into the plane and −ks·slip·dt — is added with the error-free TwoSum (ds.wgsl), so that
+// increments far below one ulp of a loaded spring accumulate as in the f64 reference
+// (issue 23: at dt = 1e-8 s and 1 mm/s of slip a step adds 2e-8 N to a 0.4 N spring whose
+// f32 ulp is 3e-8 N). Needs ds_one set.
 fn tangential(e: ptr<function, Entry>, n: vec3<f32>, slip: vec3<f32>, p: PairParams, fnormal: f32, dt: f32) -> vec3<f32> {
-    let stored = vec3<f32>((*e).shear_x, (*e).shear_y, (*e).shear_z);
-    var spring = rotate_into_plane(stored, n) - slip * (p.ks * dt);
+    let hi = vec3<f32>((*e).shear_x, (*e).shear_y, (*e).shear_z);
+    let lo = vec3<f32>((*e).shear_lo_x, (*e).shear_lo_y, (*e).shear_lo_z);
+    let change = rotation_change(hi + lo, n) - slip * (p.ks * dt);
+    let sx = ds_add_f32(vec2<f32>(hi.x, lo.x), change.x);
+    let sy = ds_add_f32(vec2<f32>(hi.y, lo.y), change.y);
+    let sz = ds_add_f32(vec2<f32>(hi.z, lo.z), change.z);
+    var spring_hi = vec3<f32>(sx.x, sy.x, sz.x);
+    var spring_lo = vec3<f32>(sx.y, sy.y, sz.y);
+    var spring = spring_hi + spring_lo;
     let cap = p.mu * abs(fnormal);
     let len = length(spring);
     var total: vec3<f32>;
@@ -37,13 +55,18 @@ fn tangential(e: ptr<function, Entry>, n: vec3<f32>, slip: vec3<f32>, p: PairPar
         } else {
             spring = vec3<f32>(0.0);
         }
+        spring_hi = spring;
+        spring_lo = vec3<f32>(0.0);
         total = spring;
     } else {
         total = spring - slip * p.g0;
     }
-    (*e).shear_x = spring.x;
-    (*e).shear_y = spring.y;
-    (*e).shear_z = spring.z;
+    (*e).shear_x = spring_hi.x;
+    (*e).shear_y = spring_hi.y;
+    (*e).shear_z = spring_hi.z;
+    (*e).shear_lo_x = spring_lo.x;
+    (*e).shear_lo_y = spring_lo.y;
+    (*e).shear_lo_z = spring_lo.z;
     return total;
 }
 
@@ -65,6 +88,9 @@ fn reset_history(e: ptr<function, Entry>) {
     (*e).shear_x = 0.0;
     (*e).shear_y = 0.0;
     (*e).shear_z = 0.0;
+    (*e).shear_lo_x = 0.0;
+    (*e).shear_lo_y = 0.0;
+    (*e).shear_lo_z = 0.0;
 }
 
 // Pair a–b with rel = xb − xa, known to touch (|rel| > 0), and its overlap (m).

@@ -49,7 +49,8 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     let y = ds_add_f32(vec2<f32>(pos_hi[i].y, pos_lo[i].y), step.y);
     let z = ds_add_f32(vec2<f32>(pos_hi[i].z, pos_lo[i].z), step.z);
     pos_hi[i] = vec4<f32>(x.x, y.x, z.x, pos_hi[i].w);
-    pos_lo[i] = vec4<f32>(x.y, y.y, z.y, 0.0);
+    // pos_lo.w: the radius's lo part (swell.wgsl), kept.
+    pos_lo[i] = vec4<f32>(x.y, y.y, z.y, pos_lo[i].w);
     vel[i] = vec4<f32>(v, vel[i].w);
     omega[i] = vec4<f32>(w, omega[i].w);
 }

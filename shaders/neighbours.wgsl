@@ -143,7 +143,7 @@ fn neighbours_fill(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var k = base; k < base + count; k = k + 1u) {
         let j = new_entries[k].partner;
         let old = previous_entry(s, j);
-        var e = Entry(j, 0u, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        var e = Entry(j, 0u, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         if (old >= 0) {
             e = entries[u32(old)];
         }

@@ -4,7 +4,11 @@
 // fraction fw (cap heights r − dc on the contact plane of every touching pair, wall overlaps
 // for the walls) with the state before the update; `swell_apply` then scales radius × f,
 // mass × f³, inertia × f⁵ and divides the velocities by f³ and f⁵ (momentum kept). The twin
-// of engine::cpu::swell. `swell_rate` reads the list, so it runs once per chunk of it
+// of engine::cpu::swell. The radius is double-single (pos_hi.w + pos_lo.w) and the stage
+// keeps the growth's excess f − 1, not f: a growth far below one f32 ulp of the radius (a
+// short interval, or a particle near Qmax) still accumulates, where 1 + f − 1 would round
+// to 1 (issue 23). Mass and inertia follow from the dry values, m0·(r/r0)³ and I0·(r/r0)⁵,
+// so that they never lag the radius by lost roundings. `swell_rate` reads the list, so it runs once per chunk of it
 // (ListParams in types.wgsl) with that chunk's entries bound. Needs types.wgsl, ds.wgsl, luding.wgsl, contact.wgsl.
 
 // Mirrors engine::gpu::layout::GpuSwellParams.
@@ -32,7 +36,7 @@ struct SwellMaterial {
 
 @group(0) @binding(0) var<uniform> sp: SwellParams;
 @group(0) @binding(1) var<storage, read_write> pos_hi: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> pos_lo: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> pos_lo: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> vel: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> omega: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read> info: array<vec2<u32>>;
@@ -40,8 +44,9 @@ struct SwellMaterial {
 @group(0) @binding(7) var<storage, read> entries: array<Entry>;
 @group(0) @binding(8) var<storage, read> walls: array<Wall, 3>;
 @group(0) @binding(9) var<storage, read> swell_materials: array<SwellMaterial>;
-// Dry radius and wetted flag (1.0 once wetted) of each particle.
-@group(0) @binding(10) var<storage, read_write> dry: array<vec2<f32>>;
+// Dry radius, wetted flag (1.0 once wetted), dry mass and dry inertia of each particle.
+@group(0) @binding(10) var<storage, read_write> dry: array<vec4<f32>>;
+// The growth excess f − 1 of each particle this update.
 @group(0) @binding(11) var<storage, read_write> growth: array<f32>;
 @group(0) @binding(12) var<uniform> chunk: ListChunk;
 
@@ -92,20 +97,20 @@ fn swell_rate(@builtin(global_invocation_id) gid: vec3<u32>) {
         state.y = 1.0;
         dry[i] = state;
     }
-    var f = 1.0;
+    var g = 0.0;
     if (state.y != 0.0) {
         let m = swell_materials[info[i].y];
-        let r = pos_hi[i].w;
+        let r = pos_hi[i].w + pos_lo[i].w;
         let r0 = state.x;
         let q = uptake(r, r0, m);
         if (q < m.q_max) {
-            // Eq. 4 and 10–11, capped at the Qmax radius.
+            // Eq. 4 and 10–11, capped at the Qmax radius: f − 1 = min(Δt·rate/r, rmax/r − 1).
             let rate = free_fraction(i, chunk.slot + l) * m.diffusion * (m.density / sp.water_density) / r * (m.q_max - q) / q;
             let r_max = r0 * pow(1.0 + (m.q_max - 1.0) * m.density / sp.water_density, 1.0 / 3.0);
-            f = max(min(1.0 + sp.interval * rate / r, r_max / r), 1.0);
+            g = max(min(sp.interval * rate / r, ((r_max - pos_hi[i].w) - pos_lo[i].w) / r), 0.0);
         }
     }
-    growth[i] = f;
+    growth[i] = g;
 }
 
 @compute @workgroup_size(64)
@@ -114,13 +119,21 @@ fn swell_apply(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (i >= sp.n_particles) {
         return;
     }
-    let f = growth[i];
-    if (f == 1.0) {
+    let g = growth[i];
+    if (g == 0.0) {
         return;
     }
-    let f3 = f * f * f;
-    let f5 = f3 * f * f;
-    pos_hi[i].w = pos_hi[i].w * f;
-    vel[i] = vec4<f32>(vel[i].xyz / f3, vel[i].w * f3);
-    omega[i] = vec4<f32>(omega[i].xyz / f5, omega[i].w * f5);
+    ds_one = sp.one;
+    // r·f = r + r·(f − 1), added error-free to the double-single radius.
+    let r = ds_add_f32(vec2<f32>(pos_hi[i].w, pos_lo[i].w), pos_hi[i].w * g);
+    pos_hi[i].w = r.x;
+    pos_lo[i].w = r.y;
+    let state = dry[i];
+    let x = (r.x + r.y) / state.x;
+    let x2 = x * x;
+    let mass = state.z * x2 * x;
+    let inertia = state.w * x2 * x2 * x;
+    // Momentum and angular momentum kept: v·m_old/m_new, ω·I_old/I_new.
+    vel[i] = vec4<f32>(vel[i].xyz * (vel[i].w / mass), mass);
+    omega[i] = vec4<f32>(omega[i].xyz * (omega[i].w / inertia), inertia);
 }

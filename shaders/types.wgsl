@@ -22,7 +22,9 @@ struct NormalHistory {
 }
 
 // One contact-list entry: the partner and the contact history (mirrors
-// engine::state::NeighbourEntry in f32). Wall histories use the same struct.
+// engine::state::NeighbourEntry in f32). Wall histories use the same struct. The tangential
+// spring is double-single, shear + shear_lo per component (see `tangential` in
+// contact.wgsl): a loaded spring takes increments far below one f32 ulp.
 struct Entry {
     partner: u32,
     in_contact: u32,
@@ -32,6 +34,9 @@ struct Entry {
     shear_x: f32,
     shear_y: f32,
     shear_z: f32,
+    shear_lo_x: f32,
+    shear_lo_y: f32,
+    shear_lo_z: f32,
 }
 
 // An analytic wall (mirrors engine::state::Wall): shape 0 floor, 1 ceiling, 2 cylinder.

@@ -14,6 +14,14 @@
 //!
 //! Contact law, stiffnesses, friction, target pressure and the control stage's loading (to
 //! the target) and unloading (until the punch loses contact) are the config's.
+//!
+//! The unloading is compared at the same time since the turn, not at the same step: the
+//! turn is a threshold crossing, and where the pressure passes the target within a few
+//! 1e-5 of it in one step, f32 against f64 sums may turn one step apart (1,151 against
+//! 1,152, measured once the GPU's tangential spring became double-single); the punch then
+//! retracts a step later, and the unloading, which drops ~2.6 MPa a step, compared step
+//! by step would differ by far more than the engines do. The turns must be at most one
+//! step apart.
 
 mod common;
 
@@ -33,8 +41,10 @@ const EVERY: u64 = 50;
 /// Most steps a run may take (this one loads and unloads in about 1,400).
 const STEPS_CAP: u64 = 10_000;
 
-/// One output: step, punch pressure (MPa), bulk porosity of the tablet.
-type Output = (u64, f64, f64);
+/// One output: step, punch pressure (MPa), bulk porosity of the tablet, and the steps since
+/// the start of its phase (loading from step 0, unloading from the turn) with the phase
+/// (0 loading, 1 unloading).
+type Output = (u64, f64, f64, (u8, u64));
 
 /// Bulk porosity of the tablet in the die, 1 − sphere volume / (π R² · H) with H the top
 /// surface of the spheres (`stage_volume`'s definition 1, as the compaction protocol
@@ -55,7 +65,8 @@ struct Run {
 }
 
 /// Loads the tablet at `speed` to `target_pa` under the control stage, then unloads it
-/// until the punch loses contact; an output every [`EVERY`] steps and at both events.
+/// until the punch loses contact; an output every [`EVERY`] steps of each phase (from
+/// step 0, then from the turn) and at both events.
 fn compact(device: &Device, mut sim: Simulation, target_pa: f64, speed: f64) -> Run {
     let r = sim.walls[DIE_WALL].position_m;
     let punch = PunchControl {
@@ -70,20 +81,22 @@ fn compact(device: &Device, mut sim: Simulation, target_pa: f64, speed: f64) -> 
     };
     sim.walls[UPPER_PUNCH].velocity_m_per_s = -speed;
     let mut engine = Engine::new(device, sim, Some(punch), ControlState::loading(0)).unwrap();
-    let mut outputs = vec![(0, 0.0, bulk_porosity(engine.sync().unwrap()))];
-    let mut turn_step = 0;
+    let mut outputs = vec![(0, 0.0, bulk_porosity(engine.sync().unwrap()), (0, 0))];
+    let (mut turn_step, mut phase) = (0, 0u8);
     loop {
-        let step = engine.control().step;
-        engine.advance(EVERY - step % EVERY).unwrap();
+        let since = engine.control().step - turn_step;
+        engine.advance(EVERY - since % EVERY).unwrap();
         let c = *engine.control();
         outputs.push((
             c.step,
             c.pressure_pa / 1e6,
             bulk_porosity(engine.sync().unwrap()),
+            (phase, c.step - turn_step),
         ));
         match c.event {
             Some(Event::TargetReached) => {
                 turn_step = c.step;
+                phase = 1;
                 engine.set_control(ControlState {
                     event: None,
                     phase: Phase::Unloading,
@@ -149,7 +162,7 @@ fn a_50k_sphere_full_size_tablet_compacts_alike_on_the_gpu_and_the_cpu() {
     let (mut worst, mut worst_mpa) = (0.0f64, 0.0f64);
     let mut common_steps = 0;
     for x in &cpu.outputs {
-        let Some(y) = gpu.outputs.iter().find(|y| y.0 == x.0) else {
+        let Some(y) = gpu.outputs.iter().find(|y| y.3 == x.3) else {
             continue;
         };
         common_steps += 1;
@@ -157,15 +170,17 @@ fn a_50k_sphere_full_size_tablet_compacts_alike_on_the_gpu_and_the_cpu() {
         worst_mpa = worst_mpa.max((x.1 - y.1).abs());
         assert!(
             (x.2 - y.2).abs() <= 0.005,
-            "step {}: porosity {} (CPU) vs {} (GPU)",
+            "step {} (phase {:?}): porosity {} (CPU) vs {} (GPU)",
             x.0,
+            x.3,
             x.2,
             y.2
         );
         assert!(
             (x.1 - y.1).abs() <= 0.01 * cpu.peak_mpa,
-            "step {}: pressure {} (CPU) vs {} (GPU) MPa",
+            "step {} (phase {:?}): pressure {} (CPU) vs {} (GPU) MPa",
             x.0,
+            x.3,
             x.1,
             y.1
         );
@@ -193,6 +208,12 @@ fn a_50k_sphere_full_size_tablet_compacts_alike_on_the_gpu_and_the_cpu() {
     assert!(
         common_steps + 2 >= cpu.outputs.len().max(gpu.outputs.len()),
         "output steps differ"
+    );
+    assert!(
+        cpu.turn_step.abs_diff(gpu.turn_step) <= 1,
+        "turned at {} (CPU) and {} (GPU)",
+        cpu.turn_step,
+        gpu.turn_step
     );
     assert!(
         (cpu.peak_mpa - gpu.peak_mpa).abs() <= 0.01 * cpu.peak_mpa,

@@ -7,7 +7,7 @@ use glam::DVec3;
 use tabletdem::engine::control::ControlState;
 use tabletdem::engine::cpu;
 use tabletdem::engine::gpu::simulation::{round_to_gpu_state, GpuSimulation};
-use tabletdem::engine::Device;
+use tabletdem::engine::{Device, Simulation};
 use tabletdem::protocol::compaction::load_to_target;
 use tabletdem::protocol::packing::generate_packing;
 
@@ -200,4 +200,173 @@ fn forces_and_steps_on_a_compacted_5000_particle_packing_match_the_cpu() {
             );
         }
     }
+}
+
+/// A sphere pressed on the floor (elastic wall law, Fn = kp·δ = 2 N) slides at 1 mm/s with
+/// its tangential spring loaded to 0.4 N, below the Coulomb cap (μ·Fn = 0.87 N): at
+/// dt = 1e-8 s each step adds ks·v·dt = 2e-8 N, two thirds of one f32 ulp of the spring
+/// (3e-8 N). Mass scaling 1e16 keeps the slip constant to 1e-8 relative over the run.
+fn loaded_sliding_sphere() -> Simulation {
+    let (r, overlap) = (40e-6, 2e-6);
+    let mut p = tabletdem::engine::state::Particles::default();
+    p.push(DVec3::new(0.0, 0.0, r - overlap), r, 0, 1561.0);
+    p.vel[0] = DVec3::new(1e-3, 0.0, 0.0);
+    let m = common::material(1e5, 1e6, 1e3, 0.999, 2e3, 0.0, 0.41);
+    let mut walls = common::no_walls();
+    walls[0].enabled = true;
+    let mut params = common::bare_params(1e-8);
+    params.mass_scaling = 1e16;
+    let mut sim = common::simulation(p, walls, m, params);
+    sim.wall_history[0][0].shear = DVec3::new(-0.4, 0.0, 0.0);
+    sim.wall_history[0][0].active = true;
+    sim
+}
+
+#[test]
+fn a_loaded_spring_accumulates_sub_ulp_increments_on_the_gpu_as_on_the_cpu() {
+    let Some(gpu) = common::gpu() else { return };
+    // Issue 23: 10⁵ steps at dt = 1e-8 s grow the spring by 2e-3 N; an f32 spring rounds
+    // every increment to one ulp and gains 3e-3 N (2.4e-3 relative off).
+    let steps = 100_000;
+    let mut cpu_sim = loaded_sliding_sphere();
+    round_to_gpu_state(&mut cpu_sim);
+    let start = cpu_sim.clone();
+    for _ in 0..steps {
+        cpu_sim.step();
+    }
+    let g = GpuSimulation::upload(&gpu, &start, None, &ControlState::default()).unwrap();
+    g.raw_steps(&gpu, steps).unwrap();
+    let out = g.read(&gpu).unwrap();
+    let want = cpu_sim.wall_history[0][0].shear;
+    assert!(
+        (want.x + 0.402).abs() < 1e-5,
+        "the CPU spring grew by ks·v·t: {want}"
+    );
+    let got = out.wall_hist[0].history().shear;
+    let spring_err = (got - want).length() / want.length();
+    // The floor's reaction (the tangential force with the normal one) of the last step.
+    let (f_got, f_want) = (out.wall_force[0], cpu_sim.forces.wall_force[0][0]);
+    let force_err = (f_got - f_want).length() / f_want.length();
+    eprintln!("spring GPU {got} CPU {want}: {spring_err:e} relative; force {force_err:e}");
+    assert!(spring_err <= 1e-4, "spring {got} vs {want}: {spring_err:e}");
+    assert!(
+        force_err <= 1e-4,
+        "force {f_got} vs {f_want}: {force_err:e}"
+    );
+}
+
+#[test]
+fn a_slow_separation_on_the_adhesive_branch_gives_the_cpu_force_at_every_step() {
+    let Some(gpu) = common::gpu() else { return };
+    // Issue 23: two equal spheres (r = 40 µm, r* = 40 µm) loaded to δmax = 4 µm, now at
+    // δ = 2.3 µm and separating at 1e-5 m/s through the adhesive region: at the first step
+    // Luding's "still separating" branch (δ < δprev, F = −kc·δ, the history moved onto it),
+    // then attractive on the new k2 line. At dt = 1e-8 s a step takes 1e-13 m off δ, less
+    // than one f32 ulp of 2.3 µm (2.3e-13 m), for 2,000 steps.
+    let (r, overlap, dt) = (40e-6, 2.3e-6, 1e-8);
+    let (k1, kp, kc, phi_f) = (1e4, 5e4, 1e3, 0.2);
+    let mut p = tabletdem::engine::state::Particles::default();
+    p.push(DVec3::ZERO, r, 0, 1561.0);
+    p.push(DVec3::new(2.0 * r - overlap, 0.0, 0.0), r, 0, 1561.0);
+    p.vel[1] = DVec3::new(1e-5, 0.0, 0.0);
+    let m = common::material(k1, kp, kc, phi_f, 2e3, 0.0, 0.41);
+    let mut params = common::bare_params(dt);
+    params.mass_scaling = 1e16;
+    let mut sim = common::simulation(p, common::no_walls(), m, params);
+    let (delta_max, r_star) = (4e-6, r);
+    let lim = kp / (kp - k1) * phi_f * r_star;
+    let k2 = k1 + (kp - k1) * delta_max / lim;
+    assert_eq!(
+        sim.neighbours.entries.len(),
+        2,
+        "one pair, listed from both sides"
+    );
+    for e in &mut sim.neighbours.entries {
+        e.history.active = true;
+        e.history.normal.delta_max = delta_max;
+        e.history.normal.delta0 = ((1.0 - k1 / k2) * delta_max).min(phi_f * r_star);
+        e.history.normal.delta_prev = overlap + 1e-13;
+    }
+    round_to_gpu_state(&mut sim);
+    let g = GpuSimulation::upload(&gpu, &sim, None, &ControlState::default()).unwrap();
+    let (mut worst, mut on_limit) = (0.0f64, 0);
+    for step in 0..2000 {
+        sim.step();
+        g.raw_steps(&gpu, 1).unwrap();
+        let got = g.read(&gpu).unwrap().force[0];
+        let want = sim.forces.force[0];
+        let delta = sim.neighbours.entries[0].history.normal.delta_prev;
+        assert!(want.x > 0.0, "step {step}: the pair attracts: {want}");
+        if (want.x - kc * delta).abs() <= 1e-9 * want.x {
+            on_limit += 1;
+        }
+        let err = (got - want).length() / want.length();
+        worst = worst.max(err);
+        assert!(err <= 1e-4, "step {step}: GPU {got} CPU {want}: {err:e}");
+    }
+    eprintln!(
+        "largest relative force difference over 2,000 steps: {worst:e}; {on_limit} steps on F = −kc·δ"
+    );
+    // The moved history (a new δmax, so a new k2) puts the pair back on the k2 line, which
+    // it then follows inside the adhesive region: the limit is met at the first step.
+    assert!(on_limit >= 1, "{on_limit} steps on the separating branch");
+}
+
+#[test]
+fn a_growth_far_below_one_ulp_of_the_radius_accumulates_on_the_gpu() {
+    let Some(gpu) = common::gpu() else { return };
+    // Issue 23: a lone wetted PH101 sphere (r = 40 µm, fw = 1) swollen 2,000 times with an
+    // interval that makes each growth f − 1 = 1e-8, a sixth of one f32 ulp of 1: a factor
+    // 1 + 1e-8 rounds to 1 in f32, so an f32 radius would not grow at all; the CPU's grows
+    // by 2e-5 (relative).
+    use tabletdem::engine::state::SwellStep;
+    use tabletdem::physics::swelling::{growth_factor, SwellingMaterial};
+    let material = SwellingMaterial {
+        solid_density_kg_per_m3: 1561.0,
+        q_max: 1.45,
+        diffusion_m2_per_s: 396.39e-12,
+    };
+    let r = 40e-6;
+    let mut p = tabletdem::engine::state::Particles::default();
+    p.push(DVec3::new(0.0, 0.0, 1e-3), r, 0, 1561.0);
+    let m = common::material(1e4, 1.4e5, 1e3, 0.999, 2e3, 0.0, 0.41);
+    let mut sim = common::simulation(p, common::no_walls(), m, common::bare_params(1e-8));
+    round_to_gpu_state(&mut sim);
+    let per_second = growth_factor(r, r, 1.0, 1.0, &material, 1000.0) - 1.0;
+    let step = SwellStep {
+        materials: &[material],
+        water_density_kg_per_m3: 1000.0,
+        front_z_m: 0.0,
+        interval_s: 1e-8 / per_second,
+        contact_point: tabletdem::physics::geometry::ContactPoint::Radical,
+    };
+    let mut g = GpuSimulation::upload(&gpu, &sim, None, &ControlState::default()).unwrap();
+    let (r0, m0) = (sim.particles.radius[0], sim.particles.mass[0]);
+    for _ in 0..2000 {
+        cpu::swell(&mut sim.particles, &sim.neighbours, &sim.walls, &step);
+        g.swell(&gpu, &step).unwrap();
+    }
+    let mut out = sim.clone();
+    g.download(&gpu, &mut out).unwrap();
+    let (want, got) = (sim.particles.radius[0] - r0, out.particles.radius[0] - r0);
+    eprintln!("radius growth: GPU {got:e} m, CPU {want:e} m");
+    assert!(
+        (want / r0 - 2e-5).abs() < 1e-8,
+        "the CPU grew by {want:e} m"
+    );
+    assert!(
+        (got - want).abs() <= 1e-3 * want,
+        "GPU {got:e} m, CPU {want:e} m"
+    );
+    // Mass and inertia follow the radius: m ∝ r³ (f32, 1e-6 relative).
+    let mass = out.particles.mass[0];
+    assert!(
+        (mass / sim.particles.mass[0] - 1.0).abs() <= 1e-6,
+        "mass {mass:e} against {:e} (dry {m0:e})",
+        sim.particles.mass[0]
+    );
+    assert!(
+        (out.particles.inertia[0] / sim.particles.inertia[0] - 1.0).abs() <= 1e-6,
+        "inertia"
+    );
 }

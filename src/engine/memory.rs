@@ -108,7 +108,7 @@ pub fn cpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> Memor
 /// Estimated bytes of GPU memory of the GPU engine (`GpuSimulation`) for `n_particles`.
 ///
 /// Per particle: double-single positions (hi, lo), velocity with mass, spin with inertia
-/// (4 × `vec4<f32>`), info (2 × u32), dry radius and wetted (2 × f32); reference positions
+/// (4 × `vec4<f32>`), info (2 × u32), dry radius, wetted, dry mass and inertia (4 × f32); reference positions
 /// (2 × vec4), the current and the new offsets (2 × u32) and two entry buffers (current
 /// and new) of [`NEIGHBOURS_PER_PARTICLE`] × 1.25 `GpuEntry` each; three wall entries;
 /// force, torque and three wall forces (5 × vec4); the cell starts and cursor (2 × u32 on
@@ -132,7 +132,7 @@ pub fn gpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> Memor
     let cells = (GPU_CELLS_PER_PARTICLE * n).max(MIN_CELLS) + 1;
     MemoryEstimate {
         n_particles: n,
-        particles: n * (4 * vec4 + 2 * bytes::<u32>() + 2 * bytes::<f32>()),
+        particles: n * (4 * vec4 + 2 * bytes::<u32>() + 4 * bytes::<f32>()),
         neighbours: n * 2 * vec4 + 2 * (n + 1) * bytes::<u32>() + 2 * capacity * entry,
         wall_histories: n * NUM_WALLS as u64 * entry,
         forces: n * (2 + NUM_WALLS as u64) * vec4
@@ -310,17 +310,17 @@ mod tests {
 
     #[test]
     fn gpu_estimate_matches_a_hand_count() {
-        // 1000 particles: capacity 16 000·1.25 = 20 000 entries of 32 B, two buffers.
-        // Particles: 4·16 + 8 + 8 = 80 B. Reference 2·16, offsets 2·1001·4.
-        // Walls 3·32. Forces 5·16 + 16 partials of 80 B. Grid 2·4001·4 + 2·1000·4.
-        // Growth: a 25 000-entry buffer beside the current two.
+        // 1000 particles: capacity 16 000·1.25 = 20 000 entries of 44 B (the tangential
+        // spring double-single), two buffers. Particles: 4·16 + 8 + 16 = 88 B. Reference
+        // 2·16, offsets 2·1001·4. Walls 3·44. Forces 5·16 + 16 partials of 80 B. Grid
+        // 2·4001·4 + 2·1000·4. Growth: a 25 000-entry buffer beside the current two.
         let e = gpu_estimate(1000);
-        assert_eq!(e.particles, 80_000);
-        assert_eq!(e.neighbours, 32_000 + 8008 + 1_280_000);
-        assert_eq!(e.wall_histories, 96_000);
+        assert_eq!(e.particles, 88_000);
+        assert_eq!(e.neighbours, 32_000 + 8008 + 1_760_000);
+        assert_eq!(e.wall_histories, 132_000);
         assert_eq!(e.forces, 80_000 + 16 * 80);
         assert_eq!(e.cell_grid, 32_008 + 8000);
-        assert_eq!(e.rebuild_peak, 800_000);
+        assert_eq!(e.rebuild_peak, 1_100_000);
     }
 
     #[test]

@@ -116,7 +116,8 @@ impl GpuDsCase {
     }
 }
 
-/// Mirrors `Entry` in types.wgsl: a contact-list entry (or a wall slot) in f32.
+/// Mirrors `Entry` in types.wgsl: a contact-list entry (or a wall slot) in f32, with the
+/// tangential spring double-single (`shear + shear_lo`, 44 bytes an entry).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
 pub struct GpuEntry {
@@ -126,6 +127,7 @@ pub struct GpuEntry {
     pub delta0: f32,
     pub delta_prev: f32,
     pub shear: [f32; 3],
+    pub shear_lo: [f32; 3],
 }
 
 impl GpuEntry {
@@ -138,6 +140,9 @@ impl GpuEntry {
             delta0: h.normal.delta0 as f32,
             delta_prev: h.normal.delta_prev as f32,
             shear: h.shear.as_vec3().to_array(),
+            shear_lo: (h.shear - h.shear.as_vec3().as_dvec3())
+                .as_vec3()
+                .to_array(),
         }
     }
 
@@ -149,7 +154,8 @@ impl GpuEntry {
                 delta0: self.delta0 as f64,
                 delta_prev: self.delta_prev as f64,
             },
-            shear: glam::Vec3::from_array(self.shear).as_dvec3(),
+            shear: glam::Vec3::from_array(self.shear).as_dvec3()
+                + glam::Vec3::from_array(self.shear_lo).as_dvec3(),
             active: self.active != 0,
         }
     }

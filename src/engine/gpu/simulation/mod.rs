@@ -26,7 +26,7 @@ use binds::*;
 use buffers::*;
 use dispatch::*;
 use list::*;
-pub use state::{round_to_gpu_state, split_ds, GpuForceResult};
+pub use state::{round_to_gpu_state, split_ds, split_radius, GpuForceResult};
 use swell::*;
 
 use glam::{DVec3, Vec4};
@@ -220,7 +220,7 @@ impl GpuSimulation {
         let mut offsets: Vec<u32> = Vec::with_capacity(n + 1);
         let mut entries: Vec<GpuEntry> = Vec::with_capacity(listed);
         let mut wall_hist: Vec<GpuEntry> = Vec::with_capacity(NUM_WALLS * n);
-        let mut dry: Vec<[f32; 2]> = Vec::with_capacity(n);
+        let mut dry: Vec<[f32; 4]> = Vec::with_capacity(n);
         let mut walls: Vec<GpuWall> = Vec::with_capacity(NUM_WALLS * n_tablets);
         let mut wall_pairs: Vec<GpuPairParams> = Vec::with_capacity(nm * n_tablets);
         let mut pairs = vec![GpuPairParams::default(); (nm * n_tablets).pow(2)];
@@ -233,8 +233,9 @@ impl GpuSimulation {
             let has_ref = sim.neighbours.ref_pos.len() == m && sim.neighbours.ref_radius.len() == m;
             for i in 0..m {
                 let (h, l) = split_ds(p.pos[i]);
-                hi.push(h.extend(p.radius[i] as f32));
-                lo.push(l.extend(0.0));
+                let (r_hi, r_lo) = split_radius(p.radius[i]);
+                hi.push(h.extend(r_hi));
+                lo.push(l.extend(r_lo));
                 let (rp, rr) = if has_ref {
                     (sim.neighbours.ref_pos[i], sim.neighbours.ref_radius[i])
                 } else {
@@ -246,7 +247,15 @@ impl GpuSimulation {
                 vel.push(p.vel[i].as_vec3().extend(p.mass[i] as f32));
                 omega.push(p.omega[i].as_vec3().extend(p.inertia[i] as f32));
                 info.push([(o + i) as u32, (t * nm) as u32 + p.material[i]]);
-                dry.push([p.radius_dry[i] as f32, p.wetted[i] as u32 as f32]);
+                // The dry mass and inertia that give this particle's m and I at its radius
+                // (m ∝ r³, I ∝ r⁵ under swelling).
+                let x = p.radius_dry[i] / p.radius[i];
+                dry.push([
+                    p.radius_dry[i] as f32,
+                    p.wetted[i] as u32 as f32,
+                    (p.mass[i] * x.powi(3)) as f32,
+                    (p.inertia[i] * x.powi(5)) as f32,
+                ]);
             }
             let base = entries.len() as u32;
             if sim.neighbours.offsets.len() == m + 1 {

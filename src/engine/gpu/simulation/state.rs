@@ -21,7 +21,8 @@ pub fn round_to_gpu_state(sim: &mut Simulation) {
         p.pos[i] = hi.as_dvec3() + lo.as_dvec3();
         p.vel[i] = v32(p.vel[i]);
         p.omega[i] = v32(p.omega[i]);
-        p.radius[i] = r32(p.radius[i]);
+        let (r_hi, r_lo) = split_radius(p.radius[i]);
+        p.radius[i] = r_hi as f64 + r_lo as f64;
         p.mass[i] = r32(p.mass[i]);
         p.inertia[i] = r32(p.inertia[i]);
     }
@@ -33,6 +34,12 @@ pub fn round_to_gpu_state(sim: &mut Simulation) {
             *h = GpuEntry::new(0, h).history();
         }
     }
+}
+
+/// A radius as the GPU holds it: double-single, `hi + lo` (pos_hi.w, pos_lo.w).
+pub fn split_radius(r: f64) -> (f32, f32) {
+    let hi = r as f32;
+    (hi, (r - hi as f64) as f32)
 }
 
 pub(super) fn dvec(v: &[f32; 4]) -> DVec3 {
@@ -128,7 +135,7 @@ impl GpuSimulation {
         let lo: Vec<[f32; 4]> = read_buffer(gpu, &self.b.pos_lo)?;
         let vel: Vec<[f32; 4]> = read_buffer(gpu, &self.b.vel)?;
         let omega: Vec<[f32; 4]> = read_buffer(gpu, &self.b.omega)?;
-        let dry: Vec<[f32; 2]> = read_buffer(gpu, &self.b.dry)?;
+        let dry: Vec<[f32; 4]> = read_buffer(gpu, &self.b.dry)?;
         let (offsets, entries) = self.read_csr(gpu)?;
         let ref_hi: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_hi)?;
         let ref_lo: Vec<[f32; 4]> = read_buffer(gpu, &self.b.ref_lo)?;
@@ -146,7 +153,7 @@ impl GpuSimulation {
                 p.pos[i] = ds_vec(&hi[g], &lo[g]);
                 p.vel[i] = dvec(&vel[g]);
                 p.omega[i] = dvec(&omega[g]);
-                p.radius[i] = hi[g][3] as f64;
+                p.radius[i] = hi[g][3] as f64 + lo[g][3] as f64;
                 p.mass[i] = vel[g][3] as f64;
                 p.inertia[i] = omega[g][3] as f64;
                 p.wetted[i] = dry[g][1] != 0.0;

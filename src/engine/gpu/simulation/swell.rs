@@ -70,8 +70,10 @@ impl GpuSimulation {
                 &[
                     (0, &params),
                     (1, &b.pos_hi),
+                    (2, &b.pos_lo),
                     (3, &b.vel),
                     (4, &b.omega),
+                    (10, &b.dry),
                     (11, &growth),
                 ],
             );
