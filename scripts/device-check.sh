@@ -85,6 +85,37 @@ echo "== throughput ladder (dense lattice tablet)"
 timeout 240 "$BIN" bench --engines both --stages --budget 1e8 --order shuffled,spatial,lattice \
     --particles 10000,100000,300000,1000000,3000000 --output "$OUT/bench"
 
+echo "== the table for docs/performance.md (issue 23): particle-steps/s, stage split, and the"
+echo "   memory traffic the rate implies (bench's model, gpu_bytes_per_step) against the card's"
+CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -1)
+case "$CARD" in
+    *H100*PCIe*) PEAK_GBS=2000 ;;
+    *H100*) PEAK_GBS=3350 ;;
+    *H200*) PEAK_GBS=4800 ;;
+    *) PEAK_GBS=0 ;;
+esac
+if command -v python3 > /dev/null && [ -f "$OUT/bench/bench.json" ]; then
+    python3 - "$OUT/bench/bench.json" "$PEAK_GBS" "$CARD" <<'PY'
+import json, sys
+rows, peak, card = json.load(open(sys.argv[1])), float(sys.argv[2]), sys.argv[3]
+print(f"card: {card or 'unknown'}; peak bandwidth {peak:.0f} GB/s" if peak else "card bandwidth unknown")
+print("| engine | order | particles | particle-steps/s | stages | modelled GB/s | of the card's |")
+print("|---|---|---|---|---|---|---|")
+for r in rows:
+    if r.get("skipped"):
+        print(f"| {r['engine']} | {r['order']} | {r['particles']:,} | skipped: {r['skipped']} | | | |")
+        continue
+    total = sum(t for _, t in r.get("stages", [])) or 1.0
+    stages = ", ".join(f"{k} {100 * t / total:.0f}%" for k, t in r.get("stages", []))
+    gbs = r.get("modelled_gb_per_s")
+    share = f"{100 * gbs / peak:.0f}%" if gbs and peak else "—"
+    print(f"| {r['engine']} | {r['order']} | {r['particles']:,} | {r['particle_steps_per_s']:.3g} | {stages} | {gbs:.0f} | {share} |" if gbs
+          else f"| {r['engine']} | {r['order']} | {r['particles']:,} | {r['particle_steps_per_s']:.3g} | {stages} | — | — |")
+PY
+else
+    echo "(no python3: the bench table above has the modelled GB/s column; the card's peak is ${PEAK_GBS} GB/s)"
+fi
+
 echo "== full-size compaction, 150 s of it (PH101 eps0 = 15%, article's speed and dt)"
 mkdir -p "$OUT/full"
 sed 's/^name = .*/name = "device_check_full_size"/' configs/full-size/ph101_eps15.toml \

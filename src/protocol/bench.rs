@@ -172,6 +172,27 @@ pub struct BenchRow {
     /// Why a size did not run (e.g. it exceeds the adapter's storage binding).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub skipped: Option<String>,
+    /// GPU only: the memory traffic a step implies at the measured rate (GB/s), from
+    /// [`gpu_bytes_per_step`] — to set against the card's bandwidth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub modelled_gb_per_s: Option<f64>,
+}
+
+/// Bytes a GPU step moves at least, modelled from the buffers each stage reads and writes
+/// once with no cache reuse of partner data (issue 23's bandwidth figure): per list entry
+/// the entry read and written back ([`GpuEntry`]) and the partner's double-single position,
+/// velocity, spin and ids (4 × 16 + 8 B); per particle in the forces stage its own state
+/// (4 × 16 + 8 B), three wall entries read and written, the force, torque and three wall
+/// reactions written (5 × 16 B), and the integrate stage's state read and written with the
+/// force and torque read (2 × 64 + 32 B) and the reduce stage's reads (2 × 16 B). Rebuilds
+/// are not counted (rare at a loaded state).
+pub fn gpu_bytes_per_step(particles: usize, entries_per_particle: f64) -> f64 {
+    use crate::engine::gpu::layout::GpuEntry;
+    let entry = std::mem::size_of::<GpuEntry>() as f64;
+    let per_entry = 2.0 * entry + 4.0 * 16.0 + 8.0;
+    let per_particle =
+        (4.0 * 16.0 + 8.0) + 3.0 * 2.0 * entry + 5.0 * 16.0 + (2.0 * 64.0 + 32.0) + 2.0 * 16.0;
+    particles as f64 * (entries_per_particle * per_entry + per_particle)
 }
 
 /// Steps timed at `n` particles: about `budget` particle-steps, at least 3 and at most 1000.
@@ -201,6 +222,7 @@ pub fn bench_cpu(setup: &Setup, n: usize, steps: u64, order: Order) -> Result<Be
         particle_steps_per_s: (n as u64 * steps) as f64 / seconds,
         stages: Vec::new(),
         skipped: None,
+        modelled_gb_per_s: None,
     })
 }
 
@@ -227,6 +249,7 @@ pub fn bench_gpu(
         particle_steps_per_s: f64::NAN,
         stages: Vec::new(),
         skipped: None,
+        modelled_gb_per_s: None,
     };
     let mut g = match GpuSimulation::upload(gpu, &sim, None, &Default::default()) {
         Ok(g) => g,
@@ -244,6 +267,7 @@ pub fn bench_gpu(
     gpu.wait()?;
     row.seconds = start.elapsed().as_secs_f64();
     row.particle_steps_per_s = (n as u64 * steps) as f64 / row.seconds;
+    row.modelled_gb_per_s = Some(gpu_bytes_per_step(n, entries) * steps as f64 / row.seconds / 1e9);
     if stages {
         if let Some(s) = g.profile(gpu, 20)? {
             row.stages = s.into_iter().map(|(k, t)| (k.to_string(), t)).collect();
@@ -256,7 +280,7 @@ pub fn bench_gpu(
 pub fn line(r: &BenchRow) -> String {
     if let Some(why) = &r.skipped {
         return format!(
-            "{} | {:?} | {} | — | — | — | skipped: {why} |",
+            "{} | {:?} | {} | — | — | — | — | skipped: {why} |",
             r.engine, r.order, r.particles
         );
     }
@@ -266,8 +290,11 @@ pub fn line(r: &BenchRow) -> String {
         .iter()
         .map(|(k, t)| format!("{k} {:.0}%", 100.0 * t / total))
         .collect();
+    let traffic = r
+        .modelled_gb_per_s
+        .map_or("—".to_string(), |g| format!("{g:.1}"));
     format!(
-        "{} | {:?} | {} | {:.1} | {} | {:.3} | {:.3e} | {}",
+        "{} | {:?} | {} | {:.1} | {} | {:.3} | {:.3e} | {traffic} | {}",
         r.engine,
         r.order,
         r.particles,
@@ -282,7 +309,7 @@ pub fn line(r: &BenchRow) -> String {
 /// The ladder as a table (one line a row).
 pub fn table(rows: &[BenchRow]) -> String {
     let mut out = String::from(
-        "engine | order | particles | entries/particle | steps | seconds | particle-steps/s | stages\n",
+        "engine | order | particles | entries/particle | steps | seconds | particle-steps/s | modelled GB/s | stages\n",
     );
     for r in rows {
         out += &line(r);
@@ -427,5 +454,15 @@ mod tests {
         assert_eq!(steps_for(1_000, 1e6), 1000);
         assert_eq!(steps_for(1_000_000, 1e6), 3);
         assert_eq!(steps_for(100_000, 1e6), 10);
+    }
+
+    #[test]
+    fn the_modelled_gpu_traffic_is_a_hand_count() {
+        // A 44-byte entry: 2·44 + 64 + 8 = 160 B an entry; a particle 72 + 6·44 + 80 + 160
+        // + 32 = 608 B. 1,000 particles with 12 entries each: 2.528 MB a step.
+        assert_eq!(
+            gpu_bytes_per_step(1000, 12.0),
+            1000.0 * (12.0 * 160.0 + 608.0)
+        );
     }
 }
