@@ -381,24 +381,24 @@ mod tests {
             ),
             "of 16.0 GiB available".to_string(),
             format!(
-                "the GPU (llvmpipe) {:.1} MiB ({:.0} B/particle, 32 B/list entry)",
+                "the GPU (llvmpipe) {:.1} MiB ({:.0} B/particle, 44 B/list entry)",
                 gpu as f64 / MIB,
                 gpu as f64 / 1000.0
             ),
-            // 16 · 1000 entries of 32 B, and × 1.25; 3 · 1000 wall histories of 32 B.
+            // 16 · 1000 entries of 44 B, and × 1.25; 3 · 1000 wall histories of 44 B.
             format!(
                 "neighbour list {:.1} MiB, {:.1} MiB with its growth room, in 1 chunk under \
                  the 128.0 MiB storage-binding limit; wall histories (the largest buffer not \
                  split) {:.1} MiB",
-                16_000.0 * 32.0 / MIB,
-                20_000.0 * 32.0 / MIB,
-                3_000.0 * 32.0 / MIB
+                16_000.0 * 44.0 / MIB,
+                20_000.0 * 44.0 / MIB,
+                3_000.0 * 44.0 / MIB
             ),
         ] {
             assert!(text.contains(&want), "{want:?} in {text}");
         }
         assert!(!describe(10, None, None).contains("GPU"));
-        // The full-size PH101 ε0 = 15% tablet on lavapipe: 306.1 MiB of list in three chunks.
+        // The full-size PH101 ε0 = 15% tablet on lavapipe: 420.9 MiB of list in four chunks.
         let full = describe(
             501_484,
             None,
@@ -408,13 +408,13 @@ mod tests {
             }),
         );
         assert!(
-            full.contains("306.1 MiB with its growth room, in 3 chunks under the 128.0 MiB"),
+            full.contains("420.9 MiB with its growth room, in 4 chunks under the 128.0 MiB"),
             "{full}"
         );
         assert_eq!(gpu_list_chunks(1000, 128 << 20), 1);
-        assert_eq!(gpu_list_chunks(1000, 20_000 * 32), 1);
-        assert_eq!(gpu_list_chunks(1000, 20_000 * 32 - 1), 2);
-        assert_eq!(gpu_unsplit_bytes(1000), 96_000);
+        assert_eq!(gpu_list_chunks(1000, 20_000 * 44), 1);
+        assert_eq!(gpu_list_chunks(1000, 20_000 * 44 - 1), 2);
+        assert_eq!(gpu_unsplit_bytes(1000), 132_000);
     }
 
     #[test]
