@@ -105,8 +105,9 @@ for r in rows:
     if r.get("skipped"):
         print(f"| {r['engine']} | {r['order']} | {r['particles']:,} | skipped: {r['skipped']} | | | |")
         continue
-    total = sum(t for _, t in r.get("stages", [])) or 1.0
-    stages = ", ".join(f"{k} {100 * t / total:.0f}%" for k, t in r.get("stages", []))
+    per_step = [(k, t) for k, t in r.get("stages", []) if k != "rebuild"]
+    total = sum(t for _, t in per_step) or 1.0
+    stages = ", ".join(f"{k} {100 * t / total:.0f}%" for k, t in per_step)
     gbs = r.get("modelled_gb_per_s")
     share = f"{100 * gbs / peak:.0f}%" if gbs and peak else "—"
     print(f"| {r['engine']} | {r['order']} | {r['particles']:,} | {r['particle_steps_per_s']:.3g} | {stages} | {gbs:.0f} | {share} |" if gbs

@@ -297,7 +297,8 @@ pub struct BenchCmd {
     /// engine and the best GPU adapter, if there is one).
     #[arg(long, value_enum, default_value_t = BenchEngines::Both)]
     pub engines: BenchEngines,
-    /// Per-stage GPU times from timestamp queries (when the adapter has them).
+    /// Per-stage times: the GPU's from timestamp queries (when the adapter has them), the
+    /// CPU engine's from timing each stage of as many more steps, with one rebuild.
     #[arg(long)]
     pub stages: bool,
     /// Particle orders in memory, comma-separated: shuffled (random, as insertion makes

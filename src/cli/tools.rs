@@ -42,7 +42,7 @@ pub fn bench(a: BenchCmd) -> Result<()> {
         let steps = steps_for(n, a.budget);
         for &order in &a.order {
             if a.engines != BenchEngines::Gpu {
-                rows.push(bench_cpu(&setup, n, steps, order.into())?);
+                rows.push(bench_cpu(&setup, n, steps, order.into(), a.stages)?);
                 eprintln!("{}", line(&rows[rows.len() - 1]));
             }
             if let Some(g) = &gpu {

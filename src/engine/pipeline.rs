@@ -199,8 +199,25 @@ impl Simulation {
     /// last in the list, runs right after this in [`crate::engine::Engine::advance`], which
     /// holds the punch's control state.
     pub fn step(&mut self) {
+        self.step_timed(None);
+    }
+
+    /// [`Simulation::step`], adding each stage's wall time to `seconds` (one entry a stage
+    /// of [`STEP`], in its order; bin and neighbours only in a rebuild step): the CPU engine's
+    /// per-stage split of `tabletdem bench --stages`.
+    pub fn step_profiled(&mut self, seconds: &mut [f64; STEP.len()]) {
+        self.step_timed(Some(seconds));
+    }
+
+    fn step_timed(&mut self, mut seconds: Option<&mut [f64; STEP.len()]>) {
         let rebuild = self.needs_rebuild();
-        for stage in STEP {
+        for (k, stage) in STEP.into_iter().enumerate() {
+            let ran = match stage {
+                StageId::Bin | StageId::Neighbours => rebuild,
+                StageId::Forces | StageId::Integrate | StageId::Reduce => true,
+                StageId::Control | StageId::Swell => false,
+            };
+            let start = (ran && seconds.is_some()).then(std::time::Instant::now);
             match stage {
                 StageId::Bin if rebuild => self.bin_stage(),
                 StageId::Neighbours if rebuild => self.neighbours_stage(),
@@ -222,6 +239,9 @@ impl Simulation {
                 ),
                 StageId::Reduce => self.wall_totals = cpu::reduce(&self.forces),
                 StageId::Control | StageId::Swell => {}
+            }
+            if let (Some(s), Some(start)) = (seconds.as_deref_mut(), start) {
+                s[k] += start.elapsed().as_secs_f64();
             }
         }
         self.time_s += self.params.dt_s;

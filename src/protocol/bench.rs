@@ -201,8 +201,17 @@ pub fn steps_for(n: usize, budget: f64) -> u64 {
 }
 
 /// Times `steps` CPU steps of the lattice tablet of `n` spheres (after 2 steps that make
-/// its contact histories).
-pub fn bench_cpu(setup: &Setup, n: usize, steps: u64, order: Order) -> Result<BenchRow> {
+/// its contact histories); with `stages`, the per-stage times of as many more steps
+/// (seconds a step, rebuilds amortised as they fall), and of one forced rebuild as
+/// `rebuild`.
+pub fn bench_cpu(
+    setup: &Setup,
+    n: usize,
+    steps: u64,
+    order: Order,
+    stages: bool,
+) -> Result<BenchRow> {
+    use crate::engine::stages::STEP;
     let mut sim = lattice_tablet(setup, n, order)?;
     for _ in 0..2 {
         sim.step();
@@ -212,6 +221,22 @@ pub fn bench_cpu(setup: &Setup, n: usize, steps: u64, order: Order) -> Result<Be
         sim.step();
     }
     let seconds = start.elapsed().as_secs_f64();
+    let mut split = Vec::new();
+    if stages {
+        let mut s = [0.0; STEP.len()];
+        for _ in 0..steps {
+            sim.step_profiled(&mut s);
+        }
+        split = STEP
+            .iter()
+            .zip(s)
+            .filter(|(_, t)| *t > 0.0)
+            .map(|(id, t)| (id.name().to_string(), t / steps as f64))
+            .collect();
+        let start = Instant::now();
+        sim.rebuild();
+        split.push(("rebuild".to_string(), start.elapsed().as_secs_f64()));
+    }
     Ok(BenchRow {
         engine: "cpu".into(),
         order,
@@ -220,7 +245,7 @@ pub fn bench_cpu(setup: &Setup, n: usize, steps: u64, order: Order) -> Result<Be
         steps,
         seconds,
         particle_steps_per_s: (n as u64 * steps) as f64 / seconds,
-        stages: Vec::new(),
+        stages: split,
         skipped: None,
         modelled_gb_per_s: None,
     })
@@ -284,12 +309,18 @@ pub fn line(r: &BenchRow) -> String {
             r.engine, r.order, r.particles
         );
     }
-    let total: f64 = r.stages.iter().map(|s| s.1).sum();
-    let stages: Vec<String> = r
-        .stages
-        .iter()
+    // Shares of a step; a CPU row's one-off `rebuild` in ms after them.
+    let per_step = || r.stages.iter().filter(|s| s.0 != "rebuild");
+    let total: f64 = per_step().map(|s| s.1).sum();
+    let mut stages: Vec<String> = per_step()
         .map(|(k, t)| format!("{k} {:.0}%", 100.0 * t / total))
         .collect();
+    stages.extend(
+        r.stages
+            .iter()
+            .filter(|s| s.0 == "rebuild")
+            .map(|(_, t)| format!("one rebuild {:.1} ms", 1e3 * t)),
+    );
     let traffic = r
         .modelled_gb_per_s
         .map_or("—".to_string(), |g| format!("{g:.1}"));
@@ -445,7 +476,7 @@ mod tests {
     #[test]
     fn a_cpu_row_counts_particle_steps() {
         let setup = Config::quickstart().validate().unwrap();
-        let row = bench_cpu(&setup, 300, 5, Order::Shuffled).unwrap();
+        let row = bench_cpu(&setup, 300, 5, Order::Shuffled, false).unwrap();
         assert_eq!(row.steps, 5);
         assert!(row.seconds > 0.0);
         let want = 300.0 * 5.0 / row.seconds;
@@ -454,6 +485,18 @@ mod tests {
         assert_eq!(steps_for(1_000, 1e6), 1000);
         assert_eq!(steps_for(1_000_000, 1e6), 3);
         assert_eq!(steps_for(100_000, 1e6), 10);
+        // With stages: the step's stages (no rebuild falls in 5 steps of the loaded
+        // lattice), each a positive time per step, and one rebuild.
+        let row = bench_cpu(&setup, 300, 5, Order::Shuffled, true).unwrap();
+        let names: Vec<&str> = row.stages.iter().map(|s| s.0.as_str()).collect();
+        assert_eq!(
+            names,
+            ["forces", "integrate", "reduce", "rebuild"],
+            "{:?}",
+            row.stages
+        );
+        assert!(row.stages.iter().all(|s| s.1 > 0.0));
+        assert!(line(&row).contains("one rebuild"), "{}", line(&row));
     }
 
     #[test]
