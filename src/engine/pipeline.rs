@@ -212,35 +212,46 @@ impl Simulation {
     fn step_timed(&mut self, mut seconds: Option<&mut [f64; STEP.len()]>) {
         let rebuild = self.needs_rebuild();
         for (k, stage) in STEP.into_iter().enumerate() {
+            let start = seconds.is_some().then(std::time::Instant::now);
+            // Whether the stage did work this step (what the profile counts).
             let ran = match stage {
-                StageId::Bin | StageId::Neighbours => rebuild,
-                StageId::Forces | StageId::Integrate | StageId::Reduce => true,
+                StageId::Bin if rebuild => {
+                    self.bin_stage();
+                    true
+                }
+                StageId::Neighbours if rebuild => {
+                    self.neighbours_stage();
+                    true
+                }
+                StageId::Bin | StageId::Neighbours => false,
+                StageId::Forces => {
+                    cpu::forces(
+                        &self.particles,
+                        &mut self.neighbours,
+                        &mut self.wall_history,
+                        &self.walls,
+                        &self.pairs,
+                        &self.params,
+                        &mut self.forces,
+                    );
+                    true
+                }
+                StageId::Integrate => {
+                    cpu::integrate(
+                        &mut self.particles,
+                        &self.forces,
+                        &mut self.walls,
+                        &self.params,
+                    );
+                    true
+                }
+                StageId::Reduce => {
+                    self.wall_totals = cpu::reduce(&self.forces);
+                    true
+                }
                 StageId::Control | StageId::Swell => false,
             };
-            let start = (ran && seconds.is_some()).then(std::time::Instant::now);
-            match stage {
-                StageId::Bin if rebuild => self.bin_stage(),
-                StageId::Neighbours if rebuild => self.neighbours_stage(),
-                StageId::Bin | StageId::Neighbours => {}
-                StageId::Forces => cpu::forces(
-                    &self.particles,
-                    &mut self.neighbours,
-                    &mut self.wall_history,
-                    &self.walls,
-                    &self.pairs,
-                    &self.params,
-                    &mut self.forces,
-                ),
-                StageId::Integrate => cpu::integrate(
-                    &mut self.particles,
-                    &self.forces,
-                    &mut self.walls,
-                    &self.params,
-                ),
-                StageId::Reduce => self.wall_totals = cpu::reduce(&self.forces),
-                StageId::Control | StageId::Swell => {}
-            }
-            if let (Some(s), Some(start)) = (seconds.as_deref_mut(), start) {
+            if let (Some(s), Some(start), true) = (seconds.as_deref_mut(), start, ran) {
                 s[k] += start.elapsed().as_secs_f64();
             }
         }
