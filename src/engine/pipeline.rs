@@ -83,6 +83,7 @@ impl Simulation {
             + held(&f.torque)
             + held(&f.wall_force)
             + held(&f.contact_n)
+            + held(&f.kinematics)
     }
 
     /// The checkpointed part of the state.

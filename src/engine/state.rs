@@ -329,6 +329,8 @@ pub struct StepForces {
     /// Sum of the magnitudes of the contact forces on each particle, from other particles
     /// and walls (N): the scale against which [`ForceBalance`] measures the net forces.
     pub contact_n: Vec<f64>,
+    /// Scratch of the forces stage: each particle's kinematics, packed (rebuilt every step).
+    pub kinematics: Vec<crate::engine::cpu::forces::Kinematics>,
 }
 
 /// How far a state is from mechanical equilibrium: the summed magnitudes of the particles'

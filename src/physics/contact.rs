@@ -52,6 +52,7 @@ pub struct PairForces {
 
 /// Evaluates the contact of bodies a and b, `rel_m` = xb − xa. Returns `None` (and resets the
 /// history) when they do not overlap.
+#[inline]
 pub fn pair_contact(
     rel_m: DVec3,
     a: &Body,
@@ -101,6 +102,7 @@ pub struct WallForces {
 /// Evaluates a particle pressed into a wall by `overlap_m` along `normal` (unit, from the
 /// centre towards the wall), the wall moving with `wall_velocity`. `None` (history reset)
 /// when not in contact.
+#[inline]
 #[allow(clippy::too_many_arguments)]
 pub fn wall_contact(
     overlap_m: f64,

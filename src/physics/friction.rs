@@ -17,6 +17,7 @@ pub struct Tangential {
 
 /// Rotates a stored tangential force into the tangent plane of `normal`, keeping its
 /// magnitude (the contact plane turns with the pair).
+#[inline]
 pub fn rotate_into_plane(shear: DVec3, normal: DVec3) -> DVec3 {
     let projected = shear - normal * normal.dot(shear);
     let len = projected.length();
@@ -31,6 +32,7 @@ pub fn rotate_into_plane(shear: DVec3, normal: DVec3) -> DVec3 {
 /// `slip_velocity` the tangential velocity of a's contact point relative to b's (m/s);
 /// `p` gives ks (N/m), G0 (N·s/m) and μ; `normal_force_n` is the law's normal force (its
 /// magnitude caps the spring) and `dt_s` the step.
+#[inline]
 pub fn tangential_force(
     shear_prev: DVec3,
     normal: DVec3,

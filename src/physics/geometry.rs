@@ -14,12 +14,14 @@ pub enum ContactPoint {
 }
 
 /// Equivalent radius R* = 2·ra·rb/(ra + rb) (SPEC §4; equals r for equal spheres).
+#[inline]
 pub fn equivalent_radius(ra_m: f64, rb_m: f64) -> f64 {
     2.0 * ra_m * rb_m / (ra_m + rb_m)
 }
 
 /// Distance from the centre of sphere a (radius `ra_m`) to the contact point with sphere b
 /// (radius `rb_m`) at centre distance `dist_m`.
+#[inline]
 pub fn contact_distance(ra_m: f64, rb_m: f64, dist_m: f64, mode: ContactPoint) -> f64 {
     match mode {
         ContactPoint::Radical => (dist_m * dist_m + ra_m * ra_m - rb_m * rb_m) / (2.0 * dist_m),
@@ -42,6 +44,7 @@ pub struct PairGeometry {
 }
 
 /// Geometry of spheres a and b, with `rel_m` = xb − xa. `None` for coincident centres.
+#[inline]
 pub fn pair_geometry(
     rel_m: DVec3,
     ra_m: f64,
@@ -65,6 +68,7 @@ pub fn pair_geometry(
 
 /// Contact-point distance from the centre for a sphere of radius `r_m` pressed into a wall by
 /// `overlap_m`: the wall is a sphere of infinite radius, whose radical plane is the wall plane.
+#[inline]
 pub fn wall_contact_distance(r_m: f64, overlap_m: f64, mode: ContactPoint) -> f64 {
     match mode {
         ContactPoint::Radical => r_m - overlap_m,

@@ -27,11 +27,13 @@ pub struct NormalHistory {
 
 impl LudingParams {
     /// Plastic limit δlim = kp/(kp − k1)·φf·R* (Eq. 3), in metres.
+    #[inline]
     pub fn delta_lim(&self, r_star_m: f64) -> f64 {
         self.kp / (self.kp - self.k1) * self.phi_f * r_star_m
     }
 
     /// Limit of the plastic overlap δ0,lim = φf·R*, in metres.
+    #[inline]
     pub fn delta0_lim(&self, r_star_m: f64) -> f64 {
         self.phi_f * r_star_m
     }
@@ -73,6 +75,7 @@ impl LudingParams {
     }
 
     /// Unloading stiffness k2 for a given δmax (Eq. 2), in N/m.
+    #[inline]
     pub fn k2(&self, delta_max_m: f64, r_star_m: f64) -> f64 {
         let delta_lim = self.delta_lim(r_star_m);
         if delta_max_m >= delta_lim {
@@ -86,6 +89,7 @@ impl LudingParams {
 /// Normal force (N, positive = repulsive) of the Luding law for overlap `overlap_m` ≥ 0 and
 /// equivalent radius `r_star_m` (SPEC §4: R* = 2·ra·rb/(ra+rb)); updates `history` in the
 /// order SPEC §4 gives (steps 1–4). Viscous damping is not included.
+#[inline]
 pub fn luding_normal_force(
     overlap_m: f64,
     r_star_m: f64,

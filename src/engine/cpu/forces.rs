@@ -1,7 +1,9 @@
 //! Stage 3, `forces`: one task per particle gathers over its neighbour list and the walls.
 //! Each pair is evaluated in canonical order (smaller id as body a), so both copies of a
 //! contact see bitwise-identical inputs: exact action–reaction and identical histories
-//! without atomics (SPEC §11).
+//! without atomics (SPEC §11). The stage first packs what it reads of every particle
+//! (position, radius, velocity, spin, id, material) into one array, so that a partner is
+//! one and a half cache lines, not six arrays, and one bounds check, not seven.
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -28,6 +30,19 @@ pub fn forces(
     out.torque.resize(n, DVec3::ZERO);
     out.wall_force.resize(n, [DVec3::ZERO; NUM_WALLS]);
     out.contact_n.resize(n, 0.0);
+    let kin = &mut out.kinematics;
+    kin.resize(n, Kinematics::default());
+    kin.par_iter_mut().enumerate().for_each(|(i, k)| {
+        *k = Kinematics {
+            pos: particles.pos[i],
+            radius_m: particles.radius[i],
+            vel: particles.vel[i],
+            omega: particles.omega[i],
+            id: particles.id[i],
+            material: particles.material[i],
+        }
+    });
+    let kin = &out.kinematics;
     let slices = split_csr_mut(&mut list.entries, &list.offsets);
     slices
         .into_par_iter()
@@ -42,13 +57,26 @@ pub fn forces(
         .enumerate()
         .for_each(
             |(i, ((((entries, walls_h), f_out), t_out), (wf_out, c_out)))| {
-                let got = particle_forces(i, particles, entries, walls_h, walls, pairs, params);
+                let got =
+                    particle_forces(i, particles, kin, entries, walls_h, walls, pairs, params);
                 *f_out = got.force;
                 *t_out = got.torque;
                 *wf_out = got.reactions;
                 *c_out = got.contact_n;
             },
         );
+}
+
+/// What the forces stage reads of a particle, packed together (one cache line and a half
+/// a partner instead of six arrays): [`StepForces::kinematics`], rebuilt every step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Kinematics {
+    pub pos: DVec3,
+    pub radius_m: f64,
+    pub vel: DVec3,
+    pub omega: DVec3,
+    pub id: u32,
+    pub material: u32,
 }
 
 /// What the forces stage gives one particle.
@@ -61,19 +89,21 @@ struct ParticleForces {
     contact_n: f64,
 }
 
-fn body(p: &Particles, i: usize) -> Body {
+fn body(k: &Kinematics) -> Body {
     Body {
-        radius_m: p.radius[i],
-        velocity: p.vel[i],
-        angular_velocity: p.omega[i],
+        radius_m: k.radius_m,
+        velocity: k.vel,
+        angular_velocity: k.omega,
     }
 }
 
 /// Force and torque on particle `i`, its reactions on the walls and its summed contact
 /// force magnitudes.
+#[allow(clippy::too_many_arguments)]
 fn particle_forces(
     i: usize,
     p: &Particles,
+    kin: &[Kinematics],
     entries: &mut [NeighbourEntry],
     wall_h: &mut [ContactHistory; NUM_WALLS],
     walls: &Walls,
@@ -84,11 +114,11 @@ fn particle_forces(
     let mut torque = DVec3::ZERO;
     let mut contact_n = 0.0;
     for e in entries.iter_mut() {
-        let j = e.partner as usize;
-        let i_is_a = p.id[i] < p.id[j];
-        let (a, b) = if i_is_a { (i, j) } else { (j, i) };
-        let rel = p.pos[b] - p.pos[a];
-        let reach = p.radius[a] + p.radius[b];
+        let (own, other) = (&kin[i], &kin[e.partner as usize]);
+        let i_is_a = own.id < other.id;
+        let (a, b) = if i_is_a { (own, other) } else { (other, own) };
+        let rel = b.pos - a.pos;
+        let reach = a.radius_m + b.radius_m;
         if rel.length_squared() > reach * reach {
             // A candidate out of contact: no force, and any history is deleted.
             if e.history.active {
@@ -96,11 +126,11 @@ fn particle_forces(
             }
             continue;
         }
-        let params_ab = pairs.pair(p.material[a], p.material[b]);
+        let params_ab = pairs.pair(a.material, b.material);
         if let Some(c) = pair_contact(
             rel,
-            &body(p, a),
-            &body(p, b),
+            &body(a),
+            &body(b),
             params_ab,
             &mut e.history,
             params.dt_s,
@@ -117,7 +147,7 @@ fn particle_forces(
         }
     }
     let mut reactions = [DVec3::ZERO; NUM_WALLS];
-    let own = body(p, i);
+    let own = body(&kin[i]);
     for (w, wall) in walls.iter().enumerate() {
         let Some((overlap, normal)) = wall.overlap(p.pos[i], p.radius[i]) else {
             wall_h[w] = ContactHistory::default();
