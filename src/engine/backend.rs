@@ -149,28 +149,36 @@ impl<'d> Engine<'d> {
                 Ok(done)
             }
             None => {
-                let dt = self.sim.params.dt_s;
-                for k in 0..steps {
-                    crate::stop::check_stop()?;
-                    self.sim.step();
-                    if let Some(p) = &self.punch {
-                        cpu::control(
-                            &mut self.control,
-                            p,
-                            &self.sim.wall_totals,
-                            &mut self.sim.walls,
-                            dt,
-                        );
-                        if self.control.event.is_some() {
-                            return Ok(k + 1);
-                        }
-                    } else {
-                        self.control.step += 1;
-                    }
-                }
-                Ok(steps)
+                // On a worker of the thread pool, so that the steps' parallel loops split
+                // there instead of each waking the pool from outside (on small tablets the
+                // wake-ups cost more than the work).
+                rayon::scope(|_| self.advance_cpu(steps))
             }
         }
+    }
+
+    /// [`Engine::advance`] on the CPU engine.
+    fn advance_cpu(&mut self, steps: u64) -> Result<u64> {
+        let dt = self.sim.params.dt_s;
+        for k in 0..steps {
+            crate::stop::check_stop()?;
+            self.sim.step();
+            if let Some(p) = &self.punch {
+                cpu::control(
+                    &mut self.control,
+                    p,
+                    &self.sim.wall_totals,
+                    &mut self.sim.walls,
+                    dt,
+                );
+                if self.control.event.is_some() {
+                    return Ok(k + 1);
+                }
+            } else {
+                self.control.step += 1;
+            }
+        }
+        Ok(steps)
     }
 
     /// The force balance of the last step (reduced on the engine: no state read-back).

@@ -102,7 +102,7 @@ pub fn cpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> Memor
         forces: n
             * ((2 + NUM_WALLS as u64) * bytes::<DVec3>()
                 + bytes::<f64>()
-                + bytes::<crate::engine::cpu::forces::Kinematics>()),
+                + bytes::<crate::engine::state::Kinematics>()),
         // Cell starts and the scatter's cursor copy of them; sorted order and cell of each.
         cell_grid: 2 * cells * bytes::<u32>() + 2 * n * bytes::<u32>(),
         rebuild_peak: 2 * entries * entry + n * bytes::<Vec<NeighbourEntry>>() + n * reference,

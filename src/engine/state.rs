@@ -319,6 +319,18 @@ impl NeighbourList {
     }
 }
 
+/// What the forces stage reads of a particle, packed together (one cache line and a half
+/// a partner instead of six arrays): [`StepForces::kinematics`], rebuilt every step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Kinematics {
+    pub pos: DVec3,
+    pub radius_m: f64,
+    pub vel: DVec3,
+    pub omega: DVec3,
+    pub id: u32,
+    pub material: u32,
+}
+
 /// Forces of one step.
 #[derive(Debug, Clone, Default)]
 pub struct StepForces {
@@ -330,7 +342,7 @@ pub struct StepForces {
     /// and walls (N): the scale against which [`ForceBalance`] measures the net forces.
     pub contact_n: Vec<f64>,
     /// Scratch of the forces stage: each particle's kinematics, packed (rebuilt every step).
-    pub kinematics: Vec<crate::engine::cpu::forces::Kinematics>,
+    pub kinematics: Vec<Kinematics>,
 }
 
 /// How far a state is from mechanical equilibrium: the summed magnitudes of the particles'

@@ -216,17 +216,22 @@ pub fn bench_cpu(
     for _ in 0..2 {
         sim.step();
     }
-    let start = Instant::now();
-    for _ in 0..steps {
-        sim.step();
-    }
-    let seconds = start.elapsed().as_secs_f64();
+    // On a worker of the thread pool, as `Engine::advance` steps the CPU engine.
+    let seconds = rayon::scope(|_| {
+        let start = Instant::now();
+        for _ in 0..steps {
+            sim.step();
+        }
+        start.elapsed().as_secs_f64()
+    });
     let mut split = Vec::new();
     if stages {
         let mut s = [0.0; STEP.len()];
-        for _ in 0..steps {
-            sim.step_profiled(&mut s);
-        }
+        rayon::scope(|_| {
+            for _ in 0..steps {
+                sim.step_profiled(&mut s);
+            }
+        });
         split = STEP
             .iter()
             .zip(s)

@@ -9,7 +9,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::engine::state::{
-    NeighbourEntry, NeighbourList, Particles, SimParams, StepForces, Walls, NUM_WALLS,
+    Kinematics, NeighbourEntry, NeighbourList, Particles, SimParams, StepForces, Walls, NUM_WALLS,
 };
 use crate::physics::contact::{pair_contact, wall_contact, Body, ContactHistory};
 use crate::physics::params::PairTable;
@@ -65,18 +65,6 @@ pub fn forces(
                 *c_out = got.contact_n;
             },
         );
-}
-
-/// What the forces stage reads of a particle, packed together (one cache line and a half
-/// a partner instead of six arrays): [`StepForces::kinematics`], rebuilt every step.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Kinematics {
-    pub pos: DVec3,
-    pub radius_m: f64,
-    pub vel: DVec3,
-    pub omega: DVec3,
-    pub id: u32,
-    pub material: u32,
 }
 
 /// What the forces stage gives one particle.
