@@ -130,9 +130,10 @@ fn malformed_configs_and_inputs_are_refused_with_one_line_naming_the_field() {
             "swelling.dt_s = 0.000001: is",
         ),
         (
-            format!("{GOOD}[swelling]\nfront = {{ preset = \"ph101_eps22\" }}\noutput_interval_s = 0.15\n"),
+            // Not a whole multiple of the default update interval (0.00625 s).
+            format!("{GOOD}[swelling]\nfront = {{ preset = \"ph101_eps22\" }}\noutput_interval_s = 0.01\n"),
             vec![],
-            "swelling.output_interval_s = 0.15",
+            "swelling.output_interval_s = 0.01",
         ),
     ];
     assert!(cases.len() >= 8);
@@ -340,8 +341,8 @@ fn swell_from_an_ejected_tablet_file_swells_it_without_bursting() {
             r#"{ material = "PH101", count = 200 }"#,
             0.3e-3,
             "time_scaling = 1e3",
-            "[swelling]\ncoupling = \"time_scaled\"\nfront = { preset = \"ph101_eps22\" }\noutput_interval_s = 0.5\n\
-             end_time_s = 3",
+            "[swelling]\ncoupling = \"time_scaled\"\nfront = { preset = \"ph101_eps22\" }\nupdate_interval_s = 0.1\n\
+             output_interval_s = 0.5\nend_time_s = 3",
         ),
     )
     .unwrap();

@@ -35,8 +35,8 @@ fn a_swelling_run_is_analysed_and_analyze_reproduces_it() {
             r#"{ material = "PH101", count = 250 }"#,
             0.3e-3,
             "time_scaling = 1e3",
-            "[swelling]\ncoupling = \"time_scaled\"\nfront = { preset = \"ph101_eps22\" }\noutput_interval_s = 0.5\n\
-             end_time_s = 3\n[analysis]\nmap_voxel_um = 2\nmap_times_s = [0, 3]\n",
+            "[swelling]\ncoupling = \"time_scaled\"\nfront = { preset = \"ph101_eps22\" }\nupdate_interval_s = 0.1\n\
+             output_interval_s = 0.5\nend_time_s = 3\n[analysis]\nmap_voxel_um = 2\nmap_times_s = [0, 3]\n",
         ),
     )
     .unwrap();

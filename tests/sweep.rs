@@ -30,15 +30,16 @@ fn ok(o: &Output) {
     );
 }
 
-/// A 100-sphere tablet compacted quickly, then 1 s of disintegration (no pore study).
+/// A 100-sphere tablet compacted quickly, then 1 s of disintegration updated every 0.1 s
+/// (no pore study: the sweep's plumbing, not a converged run).
 fn config(extra_swelling: &str) -> String {
     common::fast_tablet_toml(
         r#"{ material = "PH101", count = 100 }"#,
         0.25e-3,
         "",
         &format!(
-            "[swelling]\nfront = {{ preset = \"ph101_eps22\" }}\noutput_interval_s = 0.5\n\
-             end_time_s = 1\n{extra_swelling}\n[analysis]\nenabled = false\n[output]\nvtu = false"
+            "[swelling]\nfront = {{ preset = \"ph101_eps22\" }}\nupdate_interval_s = 0.1\n\
+             output_interval_s = 0.5\nend_time_s = 1\n{extra_swelling}\n[analysis]\nenabled = false\n[output]\nvtu = false"
         ),
     )
 }

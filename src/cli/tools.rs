@@ -121,9 +121,15 @@ pub fn validate(a: ValidateCmd) -> Result<()> {
             w.update_interval_s,
             match w.coupling {
                 Coupling::Equilibrium(r) => format!(
-                    "equilibrium coupling: relaxed to Σ|F_net|/Σ|F_contact| ≤ {} \
-                     (checked every {} steps, at most {} steps an update)",
-                    r.unbalanced_force, r.check_steps, r.max_steps
+                    "equilibrium coupling: relaxed to Σ|F_net|/Σ|F_contact| ≤ {}{}, drag {:.0} \
+                     1/s (checked every {} steps, at most {} steps an update)",
+                    r.unbalanced_force,
+                    r.max_speed_m_per_s.map_or(String::new(), |v| format!(
+                        " with no sphere faster than {v:.4e} m/s"
+                    )),
+                    r.drag_rate_per_s,
+                    r.check_steps,
+                    r.max_steps
                 ),
                 Coupling::TimeScaled { steps_per_update } => format!(
                     "time scaling {}: {steps_per_update} steps an update",

@@ -197,6 +197,88 @@ mod tests {
     }
 
     #[test]
+    fn the_default_rest_bound_is_a_distance_per_contact_time_and_inf_switches_it_off() {
+        // The quick-start with `old` replaced by `new` in its text.
+        let bound = |old: &str, new: &str| {
+            let text = QUICKSTART_TOML.replace(old, new);
+            let s = Config::from_toml(&text, "q").unwrap().validate().unwrap();
+            let sw = *s.swelling().unwrap();
+            match sw.coupling {
+                Coupling::Equilibrium(r) => (r.max_speed_m_per_s, sw.tc_s),
+                Coupling::TimeScaled { .. } => panic!("not the equilibrium coupling"),
+            }
+        };
+        // The quick-start's tc = 7.246 µs gives the study's 20 µm/s (docs/validation.md).
+        let (v, tc) = bound("", "");
+        let v = v.unwrap();
+        assert!((v * tc / DEFAULT_RELAX_REST_DISTANCE_PER_TC_M - 1.0).abs() < 1e-12);
+        assert!((v / 2e-5 - 1.0).abs() < 1e-3, "{v}");
+        // Ten times the mass scaling: tc × √10, the bound / √10.
+        let (v10, tc10) = bound("mass_scaling = 1e4", "mass_scaling = 1e5");
+        assert!((tc10 / tc / 10f64.sqrt() - 1.0).abs() < 1e-12);
+        assert!((v10.unwrap() * 10f64.sqrt() / v - 1.0).abs() < 1e-12);
+        assert_eq!(
+            bound(
+                "[swelling]\n",
+                "[swelling]\nrelax_max_speed_m_per_s = 3e-5\n"
+            )
+            .0,
+            Some(3e-5)
+        );
+        assert_eq!(
+            bound(
+                "[swelling]\n",
+                "[swelling]\nrelax_max_speed_m_per_s = inf\n"
+            )
+            .0,
+            None
+        );
+        assert_eq!(
+            SwellingSpec::default().update_interval_s,
+            DEFAULT_UPDATE_INTERVAL_S
+        );
+    }
+
+    #[test]
+    fn a_time_scaled_interval_rounded_to_whole_steps_must_still_hold_the_outputs() {
+        let text = |interval: f64, output: f64| {
+            QUICKSTART_TOML
+                .replace("[swelling]\n", "[swelling]\ncoupling = \"time_scaled\"\n")
+                .replace("[numerics]\n", "[numerics]\ntime_scaling = 1000\n")
+                .replace(
+                    "update_interval_s = 0.00625",
+                    &format!("update_interval_s = {interval}"),
+                )
+                .replace(
+                    "output_interval_s = 0.5",
+                    &format!("output_interval_s = {output}"),
+                )
+        };
+        // dt = 1e-6 s at S = 1000: 0.00625 s is 6.25 steps, run as 6 (0.006 s), which
+        // 0.5 s is no whole multiple of: refused, naming what the steps make.
+        let e = Config::from_toml(&text(0.00625, 0.5), "q")
+            .unwrap()
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("swelling.output_interval_s = 0.5"), "{e}");
+        assert!(e.contains("runs as 6e-3 s"), "{e}");
+        // 0.006 s is 6 whole steps; 0.48 s is 80 of its updates.
+        let s = Config::from_toml(&text(0.006, 0.48), "q")
+            .unwrap()
+            .validate()
+            .unwrap();
+        let sw = s.swelling().unwrap();
+        assert_eq!(sw.updates_per_output, 80);
+        assert!(matches!(
+            sw.coupling,
+            Coupling::TimeScaled {
+                steps_per_update: 6
+            }
+        ));
+    }
+
+    #[test]
     fn median_pair_damping_ratio_gives_g0() {
         let s = Config::quickstart().validate().unwrap();
         let m = &s.materials[0];

@@ -162,21 +162,23 @@ impl Config {
                         ),
                     ));
                 }
-                if let Some(v) = sw.relax_max_speed_m_per_s {
-                    if !(v.is_finite() && v > 0.0) {
-                        return Err(Error::invalid(
-                            "swelling.relax_max_speed_m_per_s",
-                            v,
-                            "a finite speed > 0 (m/s), or leave it out",
-                        ));
-                    }
+                let rest = sw
+                    .relax_max_speed_m_per_s
+                    .unwrap_or(DEFAULT_RELAX_REST_DISTANCE_PER_TC_M / tc);
+                if rest.is_nan() || rest <= 0.0 {
+                    return Err(Error::invalid(
+                        "swelling.relax_max_speed_m_per_s",
+                        rest,
+                        "a speed > 0 (m/s), inf to switch the bound off, or leave it out (the default \
+                         bound)",
+                    ));
                 }
                 Coupling::Equilibrium(Relaxation {
                     unbalanced_force: sw.relax_unbalanced_force,
                     drag_rate_per_s: drag,
                     check_steps: sw.relax_check_steps,
                     max_steps: sw.relax_max_steps,
-                    max_speed_m_per_s: sw.relax_max_speed_m_per_s,
+                    max_speed_m_per_s: rest.is_finite().then_some(rest),
                 })
             }
             CouplingKind::TimeScaled => {
@@ -220,14 +222,35 @@ impl Config {
                 ),
             ));
         }
-        let ratio = sw.output_interval_s / sw.update_interval_s;
+        // The interval the steps make: the configured one, unless the time-scaled coupling
+        // rounds it to a whole number of steps.
+        let interval = match coupling {
+            Coupling::TimeScaled { steps_per_update } => {
+                let made = steps_per_update as f64 * dt * n.time_scaling;
+                if (made - sw.update_interval_s).abs() <= 1e-9 * sw.update_interval_s {
+                    sw.update_interval_s
+                } else {
+                    made
+                }
+            }
+            Coupling::Equilibrium(_) => sw.update_interval_s,
+        };
+        let ratio = sw.output_interval_s / interval;
         let updates_per_output = ratio.round() as u64;
         if updates_per_output < 1 || (ratio - updates_per_output as f64).abs() > 1e-6 * ratio {
+            let made = if interval == sw.update_interval_s {
+                String::new()
+            } else {
+                format!(
+                    ", which the time-scaled coupling runs as {interval:e} s (a whole number of \
+                     steps of swelling dt × numerics.time_scaling)"
+                )
+            };
             return Err(Error::invalid(
                 "swelling.output_interval_s",
                 sw.output_interval_s,
                 format!(
-                    "must be a whole multiple of swelling.update_interval_s = {}",
+                    "must be a whole multiple of swelling.update_interval_s = {}{made}",
                     sw.update_interval_s
                 ),
             ));
@@ -239,19 +262,7 @@ impl Config {
             time_scaling: n.time_scaling,
             coupling,
             updates_per_output,
-            // The interval the steps make (the configured one unless it is not a whole
-            // number of steps).
-            update_interval_s: match coupling {
-                Coupling::TimeScaled { steps_per_update } => {
-                    let made = steps_per_update as f64 * dt * n.time_scaling;
-                    if (made - sw.update_interval_s).abs() <= 1e-9 * sw.update_interval_s {
-                        sw.update_interval_s
-                    } else {
-                        made
-                    }
-                }
-                Coupling::Equilibrium(_) => sw.update_interval_s,
-            },
+            update_interval_s: interval,
             end_time_s: sw.end_time_s,
             water_density_kg_per_m3: sw.water_density_kg_per_m3,
             breakup_cluster_fraction: sw.breakup_cluster_fraction,

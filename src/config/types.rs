@@ -386,7 +386,8 @@ pub struct SwellingSpec {
     /// Mass scaling of the swelling stage; unset: `numerics.mass_scaling`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mass_scaling: Option<f64>,
-    /// Update interval Δtu of the swelling model (process s; the article: 0.1 s).
+    /// Update interval Δtu of the swelling model (process s; the article: 0.1 s). Default
+    /// [`DEFAULT_UPDATE_INTERVAL_S`], from the convergence study (docs/validation.md).
     pub update_interval_s: f64,
     /// Output interval (process s), a multiple of the update interval.
     pub output_interval_s: f64,
@@ -415,7 +416,9 @@ pub struct SwellingSpec {
     pub relax_max_steps: u64,
     /// Equilibrium coupling: also require that no particle moves faster than this (m/s)
     /// before a relaxation counts as ended (a tablet at rest, not in a slow creep that the
-    /// force ratio alone lets through). Unset: the force ratio alone decides.
+    /// force ratio alone lets through). Unset: [`DEFAULT_RELAX_REST_DISTANCE_PER_TC_M`] / tc
+    /// of the swelling stage (20 µm/s for the quick-start's), so that the bound keeps its
+    /// meaning whatever the mass scaling; `inf` switches it off (the force ratio alone).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub relax_max_speed_m_per_s: Option<f64>,
     /// What becomes of spheres that leave the tablet (docs/disintegration.md).
@@ -468,7 +471,7 @@ impl Default for SwellingSpec {
             front: FrontSpec::default(),
             dt_s: None,
             mass_scaling: None,
-            update_interval_s: 0.1,
+            update_interval_s: DEFAULT_UPDATE_INTERVAL_S,
             output_interval_s: 0.1,
             end_time_s: 60.0,
             water_density_kg_per_m3: 1000.0,
@@ -498,6 +501,16 @@ pub const RELAX_STUDY_REFINEMENT: f64 = 3.0;
 pub const DEFAULT_RELAX_DRAG_TIMES_TC: f64 = 0.036;
 /// Steps between two checks of the force balance.
 pub const DEFAULT_RELAX_CHECK_STEPS: u64 = 100;
+/// The equilibrium coupling's default rest bound times the swelling stage's critical step
+/// tc (a distance: how far a sphere at the bound moves in one contact time), from the
+/// convergence study of docs/validation.md: 20 µm/s for the quick-start's tc = 7.25 µs.
+/// Speeds under mass scaling go as 1/√s, as 1/tc does, so the bound means the same rest at
+/// any mass scaling.
+pub const DEFAULT_RELAX_REST_DISTANCE_PER_TC_M: f64 = 1.4492e-10;
+/// The swelling model's default update interval (process s), from the convergence study
+/// of docs/validation.md: the article's 0.1 s is not converged (its pore sizes lie ~15%
+/// above the limit of finer intervals); 0.00625 s is, to 10 s of process time.
+pub const DEFAULT_UPDATE_INTERVAL_S: f64 = 0.00625;
 /// The article's steps between two updates (10⁵ steps of 1e-6 s): equilibrium never costs
 /// more than the article's own protocol.
 pub const DEFAULT_RELAX_MAX_STEPS: u64 = 100_000;

@@ -110,6 +110,8 @@ pub struct SwellSummary {
     pub relax_unbalanced_force: Option<f64>,
     /// The equilibrium coupling's drag rate (1/s).
     pub relax_drag_rate_per_s: Option<f64>,
+    /// The equilibrium coupling's rest bound (m/s; `None` when off or time scaled).
+    pub relax_max_speed_m_per_s: Option<f64>,
     /// The step cap of one update (equilibrium), or its fixed steps (time scaled).
     pub max_steps_per_update: u64,
     /// The most steps one update took.
@@ -987,6 +989,10 @@ pub fn disintegrate_resumable(
         },
         relax_drag_rate_per_s: match sw.coupling {
             Coupling::Equilibrium(r) => Some(r.drag_rate_per_s),
+            Coupling::TimeScaled { .. } => None,
+        },
+        relax_max_speed_m_per_s: match sw.coupling {
+            Coupling::Equilibrium(r) => r.max_speed_m_per_s,
             Coupling::TimeScaled { .. } => None,
         },
         max_steps_per_update: sw.coupling.max_steps_per_update(),

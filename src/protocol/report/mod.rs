@@ -432,9 +432,12 @@ pub fn write_report(dir: &Path, summary: &RunSummary, config_toml: &str) -> Resu
                 s.mass_scaling,
                 match (s.relax_unbalanced_force, s.relax_drag_rate_per_s) {
                     (Some(f), Some(c)) => format!(
-                        "equilibrium coupling (relaxed to Σ|F_net|/Σ|F_contact| ≤ {f:e} after \
+                        "equilibrium coupling (relaxed to Σ|F_net|/Σ|F_contact| ≤ {f:e}{} after \
                          every update, drag {c:.0} 1/s; {} steps, at most {} in one update, \
                          {} of {} updates at the {}-step cap)",
+                        s.relax_max_speed_m_per_s.map_or(String::new(), |v| format!(
+                            " with no sphere faster than {v:.3e} m/s"
+                        )),
                         s.steps,
                         s.most_steps_of_an_update,
                         s.capped_updates,

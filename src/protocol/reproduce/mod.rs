@@ -38,8 +38,10 @@ fn article_config(name: &str) -> Option<&'static str> {
 /// The config of formulation `name` at `scale`. Reduced sizes keep the article's blend and
 /// die aspect (counts scaled by f, die radius by f^(1/3)) and use the quick-start's
 /// scalings (punch 0.25 m/s with mass scaling 100, dt = 1e-7 s: quasi-static, SPEC §13;
-/// swelling in the default equilibrium coupling, mass scaling 10⁴, dt = 1e-6 s, an update
-/// every 0.1 s); the scalings are written in every output.
+/// swelling in the default equilibrium coupling at its default update interval and rest
+/// bound, mass scaling 10⁴, dt = 1e-6 s); the scalings are written in every output. The
+/// tiny scale, a smoke test of the whole study, updates every 0.1 s (the article's
+/// interval, not converged: docs/validation.md) without the rest bound, to stay short.
 pub fn scaled_config(name: &str, scale: Scale) -> Result<Config> {
     let text = article_config(name).ok_or_else(|| {
         Error::option(
@@ -76,10 +78,11 @@ pub fn scaled_config(name: &str, scale: Scale) -> Result<Config> {
     c.numerics.output_interval_s = 2e-5;
     c.swelling.dt_s = Some(1e-6);
     c.swelling.mass_scaling = Some(1e4);
-    c.swelling.update_interval_s = 0.1;
     c.swelling.output_interval_s = 0.5;
     c.swelling.end_time_s = 20.0;
     if scale == Scale::Tiny {
+        c.swelling.update_interval_s = 0.1;
+        c.swelling.relax_max_speed_m_per_s = Some(f64::INFINITY);
         c.swelling.end_time_s = 2.0;
         c.analysis.map_voxel_um = 4.0;
         c.output.vtu_times_s = vec![0.0];
