@@ -135,9 +135,10 @@ fn particle_forces(
         }
     }
     let mut reactions = [DVec3::ZERO; NUM_WALLS];
-    let own = body(&kin[i]);
+    let k = &kin[i];
+    let own = body(k);
     for (w, wall) in walls.iter().enumerate() {
-        let Some((overlap, normal)) = wall.overlap(p.pos[i], p.radius[i]) else {
+        let Some((overlap, normal)) = wall.overlap(k.pos, k.radius_m) else {
             wall_h[w] = ContactHistory::default();
             continue;
         };
@@ -146,7 +147,7 @@ fn particle_forces(
             normal,
             &own,
             wall.velocity(),
-            pairs.wall(p.material[i]),
+            pairs.wall(k.material),
             params.wall_law,
             &mut wall_h[w],
             params.dt_s,
