@@ -399,7 +399,7 @@ fn a_tablet_too_big_for_the_gpu_bindings_is_refused_before_anything_is_allocated
     // largest binding hold.
     let n = limit / gpu_unsplit_bytes(1) * 11 / 10;
     // `run` checks the host's memory first (both engines keep the state there): under a
-    // large binding (NVIDIA: 4 GiB, ~32 M particles, ~110 GiB of host state) that refusal
+    // large binding (NVIDIA: 4 GiB, ~32 M particles, ~150 GiB of host state) that refusal
     // comes first, and is the one to expect.
     let host_refuses = available_system_memory()
         .is_some_and(|available| check_fits(n as usize, available, "CPU").is_err());

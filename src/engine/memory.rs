@@ -71,12 +71,14 @@ fn bytes<T>() -> u64 {
 /// Per particle: id (u32), position, velocity and spin (3 × DVec3), radius, dry radius,
 /// mass and inertia (4 × f64), material (u32) and wetted (bool); the list's offset (u32),
 /// reference position and radius, and [`NEIGHBOURS_PER_PARTICLE`] entries of
-/// `NeighbourEntry` (partner and `ContactHistory`); three wall histories; force, torque and
-/// three wall forces (5 × DVec3) and the summed contact force (f64), and the forces
-/// stage's packed copy of the kinematics (`Kinematics`); the grid's start (u32, up to 8 cells per particle, twice
-/// while the counting sort runs), sorted index and cell (2 × u32). A rebuild holds the old
-/// list, the per-particle lists (a `Vec` header each) and the new list, and the new
-/// reference positions and radii, at once.
+/// `NeighbourEntry` (partner and `ContactHistory`) with the pair plan's index of each
+/// (u32) and its offset (u32); three wall histories; force, torque and three wall forces
+/// (5 × DVec3) and the summed contact force (f64), the forces stage's packed copy of the
+/// kinematics (`Kinematics`) and one `PairResult` a pair (half the entries); the grid's
+/// start (u32, up to 8 cells per particle, twice while the counting sort runs), sorted
+/// index and cell (2 × u32). A rebuild holds the old list, the per-particle lists (a `Vec`
+/// header each) and the new list, and the new reference positions and radii, at once (the
+/// pair plan is made after the per-particle lists are freed, from 12 B an entry: less).
 pub fn cpu_estimate(n_particles: usize) -> MemoryEstimate {
     cpu_estimate_with(n_particles, NEIGHBOURS_PER_PARTICLE as f64)
 }
@@ -97,12 +99,15 @@ pub fn cpu_estimate_with(n_particles: usize, entries_per_particle: f64) -> Memor
                 + 4 * bytes::<f64>()
                 + bytes::<u32>()
                 + bytes::<bool>()),
-        neighbours: (n + 1) * bytes::<u32>() + entries * entry + n * reference,
+        neighbours: 2 * (n + 1) * bytes::<u32>()
+            + entries * (entry + bytes::<u32>())
+            + n * reference,
         wall_histories: n * NUM_WALLS as u64 * bytes::<ContactHistory>(),
         forces: n
             * ((2 + NUM_WALLS as u64) * bytes::<DVec3>()
                 + bytes::<f64>()
-                + bytes::<crate::engine::state::Kinematics>()),
+                + bytes::<crate::engine::state::Kinematics>())
+            + entries.div_ceil(2) * bytes::<crate::engine::state::PairResult>(),
         // Cell starts and the scatter's cursor copy of them; sorted order and cell of each.
         cell_grid: 2 * cells * bytes::<u32>() + 2 * n * bytes::<u32>(),
         rebuild_peak: 2 * entries * entry + n * bytes::<Vec<NeighbourEntry>>() + n * reference,
@@ -293,20 +298,22 @@ mod tests {
         // 1000 particles, 16 entries each.
         // Particles: 4 + 3·24 + 4·8 + 4 + 1 = 113 B.
         // Entry: partner 4 + history (3·8 + 24 + 1 → 56, align 8) = 60 → 64 B.
-        // List: offsets 1001·4, entries 16 000·64, reference 1000·(24 + 8).
-        // Walls: 3·56 B. Forces: 5·24 + 8 B, kinematics 3·24 + 8 + 2·4 = 88 B.
+        // List: offsets 1001·4, entries 16 000·64, reference 1000·(24 + 8); pair plan
+        // 1001·4 offsets and 16 000·4 pair indices.
+        // Walls: 3·56 B. Forces: 5·24 + 8 B, kinematics 3·24 + 8 + 2·4 = 88 B, and 8000
+        // pair results of 3·24 + 8 + 56 = 136 B.
         // Grid: cells 8001 (+ cursor), 2·8001·4 + 2·1000·4.
         // Rebuild: 2·16 000·64 + 1000·24 (Vec headers) + 1000·32.
         let e = cpu_estimate(1000);
         assert_eq!(e.particles, 113_000);
-        assert_eq!(e.neighbours, 4004 + 1_024_000 + 32_000);
+        assert_eq!(e.neighbours, 4004 + 1_024_000 + 32_000 + 4004 + 64_000);
         assert_eq!(e.wall_histories, 168_000);
-        assert_eq!(e.forces, 216_000);
+        assert_eq!(e.forces, 216_000 + 1_088_000);
         assert_eq!(e.cell_grid, 64_008 + 8000);
         assert_eq!(e.rebuild_peak, 2_048_000 + 24_000 + 32_000);
         assert_eq!(
             e.total(),
-            113_000 + 1_060_004 + 168_000 + 216_000 + 72_008 + 2_104_000
+            113_000 + 1_128_008 + 168_000 + 1_304_000 + 72_008 + 2_104_000
         );
         // The grid's 64-cell floor at a few particles.
         assert_eq!(cpu_estimate(2).cell_grid, 2 * 65 * 4 + 2 * 2 * 4);
@@ -328,11 +335,11 @@ mod tests {
     }
 
     #[test]
-    fn a_hundred_million_particles_need_over_300_gib_on_the_cpu() {
-        // 3725 B a particle: far more than a workstation has; a million fit in 4 GiB.
+    fn a_hundred_million_particles_need_over_400_gib_on_the_cpu() {
+        // 4889 B a particle: far more than a workstation has; a million fit in 5 GiB.
         let gib = cpu_estimate(100_000_000).total() as f64 / GIB;
-        assert!((300.0..400.0).contains(&gib), "{gib}");
-        assert!(cpu_estimate(1_000_000).total() < 4 << 30);
+        assert!((400.0..500.0).contains(&gib), "{gib}");
+        assert!(cpu_estimate(1_000_000).total() < 5 << 30);
     }
 
     #[test]

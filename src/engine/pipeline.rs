@@ -76,6 +76,8 @@ impl Simulation {
             + held(&n.entries)
             + held(&n.ref_pos)
             + held(&n.ref_radius)
+            + held(&n.plan.pair_offsets)
+            + held(&n.plan.pair_of)
             + held(&g.cell_start)
             + held(&g.sorted)
             + held(&g.cell_of)
@@ -84,6 +86,7 @@ impl Simulation {
             + held(&f.wall_force)
             + held(&f.contact_n)
             + held(&f.kinematics)
+            + held(&f.pair_results)
     }
 
     /// The checkpointed part of the state.

@@ -273,6 +273,44 @@ pub struct NeighbourList {
     pub ref_radius: Vec<f64>,
     /// Number of builds so far.
     pub builds: u64,
+    /// Which copy of each pair the CPU forces stage evaluates: derived from the entries
+    /// (not checkpointed; a list without one gets it at its first step).
+    #[serde(skip)]
+    pub plan: PairPlan,
+}
+
+/// The CPU forces stage's half of the list (SPEC §11): every pair stored twice in the
+/// list is evaluated once, by its owner, and both copies read the one result.
+///
+/// The owner of a pair is the particle with the smaller id (the pair's canonical body a),
+/// or whichever side alone lists it. Particle i owns the pairs
+/// `pair_offsets[i]..pair_offsets[i+1]`: the entries of its row it owns, in row order.
+/// `pair_of[e]` is the pair of entry e, in the owner's range for an owned entry and in
+/// the partner's for the other copy. Derived data: two plans of the same entries are the
+/// same, so the plan never makes two lists unequal.
+#[derive(Debug, Clone, Default)]
+pub struct PairPlan {
+    pub pair_offsets: Vec<u32>,
+    pub pair_of: Vec<u32>,
+}
+
+impl PartialEq for PairPlan {
+    fn eq(&self, _: &PairPlan) -> bool {
+        true
+    }
+}
+
+impl PairPlan {
+    /// Whether this plan has the shape of `list` (a list made elsewhere, or read back, has
+    /// no plan yet).
+    pub fn fits(&self, list: &NeighbourList) -> bool {
+        self.pair_of.len() == list.entries.len() && self.pair_offsets.len() == list.offsets.len()
+    }
+
+    /// Number of pairs.
+    pub fn pairs(&self) -> usize {
+        self.pair_offsets.last().map_or(0, |&o| o as usize)
+    }
 }
 
 impl NeighbourList {
@@ -343,6 +381,21 @@ pub struct StepForces {
     pub contact_n: Vec<f64>,
     /// Scratch of the forces stage: each particle's kinematics, packed (rebuilt every step).
     pub kinematics: Vec<Kinematics>,
+    /// Scratch of the forces stage: each pair's result, one per pair of the list's
+    /// [`PairPlan`] (rebuilt every step).
+    pub pair_results: Vec<PairResult>,
+}
+
+/// One pair's evaluation in a step, which both its list entries read: the forces on its
+/// canonical body a (b's force is the opposite), b's torque, |force on a| and the
+/// contact history after the step (`history.active`: whether the pair touched).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PairResult {
+    pub force_a: DVec3,
+    pub torque_a: DVec3,
+    pub torque_b: DVec3,
+    pub force_n: f64,
+    pub history: ContactHistory,
 }
 
 /// How far a state is from mechanical equilibrium: the summed magnitudes of the particles'

@@ -4,10 +4,11 @@
 use rayon::prelude::*;
 
 use super::bin::CellGrid;
-use crate::engine::state::{NeighbourEntry, NeighbourList, Particles};
+use crate::engine::state::{NeighbourEntry, NeighbourList, PairPlan, Particles};
 
 /// Builds the neighbour list of `particles` from the binned `grid`: every pair closer than
-/// ri + rj + `skin_m` in both directions, sorted by partner id, histories copied from `old`.
+/// ri + rj + `skin_m` in both directions, sorted by partner id, histories copied from `old`,
+/// and its [`PairPlan`].
 pub fn neighbours(
     particles: &Particles,
     grid: &CellGrid,
@@ -73,12 +74,70 @@ pub fn neighbours(
     for l in lists {
         entries.extend(l);
     }
-    NeighbourList {
+    let mut list = NeighbourList {
         offsets,
         entries,
         ref_pos: particles.pos.clone(),
         ref_radius: particles.radius.clone(),
         builds: old.builds + 1,
+        plan: PairPlan::default(),
+    };
+    list.plan = pair_plan(&list, &particles.id);
+    list
+}
+
+/// The [`PairPlan`] of `list` for particles of ids `ids`: a pair is owned by its smaller
+/// id, or by the side that alone lists it (a list read back from elsewhere need not be
+/// symmetric, and its rows are searched by partner id, so an unsorted row only makes both
+/// sides evaluate the pair, as a full list does).
+pub fn pair_plan(list: &NeighbourList, ids: &[u32]) -> PairPlan {
+    let n = list.offsets.len().saturating_sub(1);
+    // Per entry: `None` where the row owns it, else the index of the owner's copy.
+    let other_copy: Vec<Vec<Option<u32>>> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            list.of(i)
+                .iter()
+                .map(|e| {
+                    let j = e.partner as usize;
+                    if ids[i] < ids[j] {
+                        return None;
+                    }
+                    list.of(j)
+                        .binary_search_by_key(&ids[i], |m| ids[m.partner as usize])
+                        .ok()
+                        .map(|k| list.offsets[j] + k as u32)
+                })
+                .collect()
+        })
+        .collect();
+    let mut pair_offsets = Vec::with_capacity(n + 1);
+    pair_offsets.push(0u32);
+    for row in &other_copy {
+        let owned = row.iter().filter(|c| c.is_none()).count() as u32;
+        pair_offsets.push(pair_offsets[pair_offsets.len() - 1] + owned);
+    }
+    // Owned entries take their pairs in row order; the other copies are filled after.
+    let mut pair_of = Vec::with_capacity(list.entries.len());
+    for (i, row) in other_copy.iter().enumerate() {
+        let mut next = pair_offsets[i];
+        for c in row {
+            pair_of.push(if c.is_none() {
+                next += 1;
+                next - 1
+            } else {
+                u32::MAX
+            });
+        }
+    }
+    for (e, c) in other_copy.iter().flatten().enumerate() {
+        if let Some(owner) = c {
+            pair_of[e] = pair_of[*owner as usize];
+        }
+    }
+    PairPlan {
+        pair_offsets,
+        pair_of,
     }
 }
 

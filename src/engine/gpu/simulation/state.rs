@@ -105,6 +105,7 @@ impl GpuSimulation {
             ref_pos: (0..n).map(|i| ds_vec(&ref_hi[i], &ref_lo[i])).collect(),
             ref_radius: ref_hi[..n].iter().map(|r| r[3] as f64).collect(),
             builds: self.base_builds[0] + self.control[0].builds as u64,
+            plan: Default::default(),
         })
     }
 
@@ -172,6 +173,7 @@ impl GpuSimulation {
                 ref_pos: (o..o + m).map(|g| ds_vec(&ref_hi[g], &ref_lo[g])).collect(),
                 ref_radius: ref_hi[o..o + m].iter().map(|r| r[3] as f64).collect(),
                 builds: self.base_builds[t] + self.control[0].builds as u64,
+                plan: Default::default(),
             };
             for (i, h) in sim.wall_history.iter_mut().enumerate() {
                 for (k, slot) in h.iter_mut().enumerate() {
