@@ -213,10 +213,9 @@ fn small_tablet_setup(end_s: f64, swelling: &str) -> tabletdem::config::Setup {
 /// The relaxation's threshold converges: at the article's 0.1-s interval without the rest
 /// bound (the settings this check was made for, where the force ratio alone ends each
 /// relaxation), the default threshold against the next finer one over 3 s. The default
-/// interval itself (0.00625 s, with the bound) is not checked here: halving it moves
-/// ΔH/H0 on this tablet by 3.9% at 1 s and 2.2% (hd) at 3 s, over the 2% bound, and the
-/// reference it is compared with instead (the article's dynamics, S = 1, at 0.003125 s)
-/// takes two hours a run (docs/validation.md, issue 20).
+/// interval (0.00625 s, with the bound) is checked on the file-started tablet below; on
+/// this in-memory tablet halving it moves ΔH/H0 by 3.9% at 1 s and 2.2% (hd) at 3 s, over
+/// the 2% bound (docs/validation.md, issue 20).
 #[test]
 fn the_relaxation_threshold_agrees_with_the_next_finer_one_on_a_small_tablet() {
     use tabletdem::config::{DEFAULT_RELAX_UNBALANCED_FORCE, RELAX_STUDY_REFINEMENT};
@@ -300,4 +299,120 @@ fn cpu_and_gpu_disintegrate_alike_in_the_equilibrium_coupling() {
         cpu.summary.steps, gpu.summary.steps
     );
     assert_eq!(gpu.summary.capped_updates, 0);
+}
+
+/// Issue 20's CI-sized convergence check: the quick-start's 300-sphere tablet, ejected and
+/// started from its file as the study does (`compact`, then `swell --from ejected.csv`),
+/// disintegrated for 3 s at the default coupling (the bounded relaxation, updates every
+/// `DEFAULT_UPDATE_INTERVAL_S`) and at the next finer setting (half the interval): ΔH/H0
+/// (top and half-density) within 2% and the wetted porosity of the half-density envelope
+/// within 0.5 pp at 1, 2 and 3 s (SPEC §9.1). Measured when written: 0.9% at 1 s, 1.4% at
+/// 2 s; the study's 0.9% at 3 s. The tablet as `run` keeps it in memory (its
+/// compaction histories, where the file re-forms them at rest) misses the bound at 1 s,
+/// by 3.9% (docs/validation.md, "Disintegration scalings"): that start is not this check's.
+#[test]
+fn the_default_interval_agrees_with_the_next_finer_one_on_the_study_tablet() {
+    use tabletdem::config::DEFAULT_UPDATE_INTERVAL_S;
+    const BIN: &str = env!("CARGO_BIN_EXE_tabletdem");
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let quickstart = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/quickstart.toml"
+    ))
+    .unwrap();
+    assert!(
+        quickstart.contains("end_time_s = 5\n"),
+        "the quick-start's swelling ends at 5 s"
+    );
+    let base = quickstart.replace("end_time_s = 5\n", "end_time_s = 3\n")
+        + "\n[analysis]\nenabled = false\n";
+    let interval = format!("update_interval_s = {DEFAULT_UPDATE_INTERVAL_S}\n");
+    assert!(
+        base.contains(&interval),
+        "the quick-start uses the default interval"
+    );
+    let finer = base.replace(
+        &interval,
+        &format!("update_interval_s = {}\n", DEFAULT_UPDATE_INTERVAL_S / 2.0),
+    );
+    for (name, text) in [("default.toml", &base), ("finer.toml", &finer)] {
+        std::fs::write(d.join(name), text).unwrap();
+    }
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(BIN)
+            .args(args)
+            .args(["--threads", "1", "--quiet"])
+            .current_dir(d)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    run(&["compact", "default.toml", "--output", "tablet"]);
+    // The two disintegrations side by side, one thread each.
+    std::thread::scope(|s| {
+        for name in ["default", "finer"] {
+            let config = format!("{name}.toml");
+            s.spawn(move || {
+                run(&[
+                    "swell",
+                    &config,
+                    "--from",
+                    "tablet/ejected.csv",
+                    "--output",
+                    name,
+                ])
+            });
+        }
+    });
+    let table = |name: &str| {
+        let text = std::fs::read_to_string(d.join(name).join("swelling.csv")).unwrap();
+        let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+        let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+        let rows: Vec<Vec<f64>> = lines
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .collect();
+        (header, rows)
+    };
+    let (a, b) = (table("default"), table("finer"));
+    let at = |t: &(Vec<String>, Vec<Vec<f64>>), time: f64, name: &str| {
+        let col = t.0.iter().position(|h| h == name).unwrap();
+        let row = t.1.iter().find(|r| (r[0] - time).abs() < 1e-9).unwrap();
+        row[col]
+    };
+    for time in [1.0, 2.0, 3.0] {
+        for name in ["swelling", "swelling_hd"] {
+            let (x, y) = (at(&a, time, name), at(&b, time, name));
+            eprintln!("{name} at {time} s: {x:.5} (default) vs {y:.5} (finer)");
+            // SPEC §9.1: within 2% relative.
+            assert!(
+                (x - y).abs() <= 0.02 * y.abs(),
+                "{name} at {time} s: {x} vs {y}"
+            );
+        }
+        // The wetted porosity in the half-density envelope, the volume comparisons use
+        // (docs/disintegration.md); the r99/top cylinder's, which a few loose spheres on
+        // the top move, is printed beside it (0.63 pp apart at 2 s when this was written).
+        let (x, y) = (
+            at(&a, time, "wetted_porosity_hd"),
+            at(&b, time, "wetted_porosity_hd"),
+        );
+        let (xr, yr) = (
+            at(&a, time, "wetted_porosity"),
+            at(&b, time, "wetted_porosity"),
+        );
+        eprintln!(
+            "wetted porosity at {time} s: {x:.4} (default) vs {y:.4} (finer); r99/top \
+             cylinder {xr:.4} vs {yr:.4}"
+        );
+        // SPEC §9.1: within 0.5 percentage points.
+        assert!(
+            (x - y).abs() <= 0.005,
+            "wetted_porosity_hd at {time} s: {x} vs {y}"
+        );
+    }
 }

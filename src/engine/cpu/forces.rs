@@ -436,15 +436,15 @@ mod tests {
         touching
     }
 
+    /// The cluster's neighbour list, built as a run builds it.
+    fn listed(p: &Particles) -> NeighbourList {
+        neighbours(p, &bin(&p.pos, 90e-6 + SKIN_M), &Default::default(), SKIN_M)
+    }
+
     #[test]
     fn each_pair_evaluated_once_gives_the_full_lists_forces_and_histories_bitwise() {
         let p = cluster(120, 7);
-        let list = neighbours(
-            &p,
-            &bin(&p.pos, 90e-6 + SKIN_M),
-            &Default::default(),
-            SKIN_M,
-        );
+        let list = listed(&p);
         let plan = &list.plan;
         assert_eq!(
             2 * plan.pairs(),
@@ -470,12 +470,7 @@ mod tests {
     #[test]
     fn a_pair_only_one_side_lists_is_evaluated_by_that_side_alone() {
         let p = cluster(60, 3);
-        let full = neighbours(
-            &p,
-            &bin(&p.pos, 90e-6 + SKIN_M),
-            &Default::default(),
-            SKIN_M,
-        );
+        let full = listed(&p);
         // Drop the first entry of every third row: lists read back from elsewhere need not
         // be symmetric.
         let mut list = NeighbourList {
