@@ -307,6 +307,11 @@ impl PairPlan {
         self.pair_of.len() == list.entries.len() && self.pair_offsets.len() == list.offsets.len()
     }
 
+    /// The pairs particle `i` owns (indices into the pair results).
+    pub fn owned(&self, i: usize) -> std::ops::Range<u32> {
+        self.pair_offsets[i]..self.pair_offsets[i + 1]
+    }
+
     /// Number of pairs.
     pub fn pairs(&self) -> usize {
         self.pair_offsets.last().map_or(0, |&o| o as usize)

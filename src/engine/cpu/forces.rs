@@ -60,15 +60,14 @@ pub fn forces(
     split_csr_mut(&mut out.pair_results, &plan.pair_offsets)
         .into_par_iter()
         .zip(split_csr_mut(&mut list.entries, &list.offsets))
-        .zip(split_csr(&plan.pair_of, &list.offsets))
         .enumerate()
-        .for_each(|(i, ((results, entries), pair_of))| {
+        .for_each(|(i, (results, entries))| {
+            let pair_of = row(&plan.pair_of, &list.offsets, i);
             evaluate_pairs(i, kin, entries, pair_of, plan, results, pairs, params);
         });
     let results = &out.pair_results;
     split_csr_mut(&mut list.entries, &list.offsets)
         .into_par_iter()
-        .zip(split_csr(&plan.pair_of, &list.offsets))
         .zip(wall_history.par_iter_mut())
         .zip(out.force.par_iter_mut())
         .zip(out.torque.par_iter_mut())
@@ -79,7 +78,8 @@ pub fn forces(
         )
         .enumerate()
         .for_each(
-            |(i, (((((entries, pair_of), walls_h), f_out), t_out), (wf_out, c_out)))| {
+            |(i, ((((entries, walls_h), f_out), t_out), (wf_out, c_out)))| {
+                let pair_of = row(&plan.pair_of, &list.offsets, i);
                 let got = particle_forces(
                     i, particles, kin, entries, pair_of, plan, results, walls_h, walls, pairs,
                     params,
@@ -106,10 +106,10 @@ fn evaluate_pairs(
     pairs: &PairTable,
     params: &SimParams,
 ) {
-    let first = plan.pair_offsets[i];
+    let owned = plan.owned(i);
     let mut slots = results.iter_mut();
     for (e, &pair) in entries.iter_mut().zip(pair_of) {
-        if pair < first || pair >= plan.pair_offsets[i + 1] {
+        if !owned.contains(&pair) {
             continue; // the partner evaluates it
         }
         let Some(out) = slots.next() else {
@@ -197,7 +197,7 @@ fn particle_forces(
     let mut torque = DVec3::ZERO;
     let mut contact_n = 0.0;
     let own_id = kin[i].id;
-    let owned = plan.pair_offsets[i]..plan.pair_offsets[i + 1];
+    let owned = plan.owned(i);
     for (e, &pair) in entries.iter_mut().zip(pair_of) {
         let r = &results[pair as usize];
         if !owned.contains(&pair) {
@@ -248,12 +248,9 @@ fn particle_forces(
     }
 }
 
-/// Splits CSR entries into one slice per row.
-fn split_csr<'a, T>(entries: &'a [T], offsets: &[u32]) -> Vec<&'a [T]> {
-    offsets
-        .windows(2)
-        .map(|w| &entries[w[0] as usize..w[1] as usize])
-        .collect()
+/// Row `i` of CSR data laid out by `offsets`.
+fn row<'a, T>(data: &'a [T], offsets: &[u32], i: usize) -> &'a [T] {
+    &data[offsets[i] as usize..offsets[i + 1] as usize]
 }
 
 /// Splits CSR entries into one mutable slice per row.
@@ -460,7 +457,7 @@ mod tests {
                 } else {
                     e.partner as usize
                 };
-                assert!((plan.pair_offsets[owner]..plan.pair_offsets[owner + 1]).contains(&pair));
+                assert!(plan.owned(owner).contains(&pair));
             }
         }
         let touching = compare_over_steps(p, list, 40);
