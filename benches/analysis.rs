@@ -106,6 +106,7 @@ fn imbibition(c: &mut Criterion) {
             surface_tension_n_per_m: 0.0728,
             viscosity_pa_s: 1.002e-3,
             event_window_s: 0.00625 / 100.0,
+            event_fraction: tabletdem::config::DEFAULT_EVENT_FRACTION,
         };
         let material = vec![0u32; n];
         let mut front = NetworkFront::new(liquid, &[40f64.to_radians()]);
@@ -117,23 +118,33 @@ fn imbibition(c: &mut Criterion) {
                 .map(|(t, r)| if *t { 1e-3 * 4.19 * r.powi(3) } else { 0.0 })
                 .collect()
         };
+        let update = |f: &mut NetworkFront| {
+            f.rebuild(&centres, &radii, &material, &[]);
+            let u = uptake(f);
+            f.advance(&u, 0.00625);
+            (f.carried.held_m3(), f.carried.passes)
+        };
         for _ in 0..3 {
-            front.rebuild(&centres, &radii, &material, &[]);
-            let u = uptake(&front);
-            front.advance(&u, 0.00625);
+            update(&mut front);
         }
-        g.bench_function(format!("network_front_update_{n}"), |b| {
-            b.iter_batched(
-                || front.clone(),
-                |mut f| {
-                    f.rebuild(&centres, &radii, &material, &[]);
-                    let u = uptake(&f);
-                    f.advance(&u, 0.00625);
-                    f.carried.held_m3()
-                },
-                criterion::BatchSize::LargeInput,
-            )
-        });
+        // The update as configured, and with an event fraction of 0.05 (a pass lasts until
+        // a twentieth of the menisci have filled), from the same state. Three updates in,
+        // the 1-mm cube is nearly full (8 passes an update, against ~100 in the first
+        // three): a late update, not a moving front (docs/performance.md).
+        let mut faster = front.clone();
+        faster.set_event_fraction(0.05);
+        for (name, start) in [
+            ("network_front_update", &front),
+            ("network_front_update_fraction", &faster),
+        ] {
+            g.bench_function(format!("{name}_{n}"), |b| {
+                b.iter_batched(
+                    || start.clone(),
+                    |mut f| update(&mut f),
+                    criterion::BatchSize::LargeInput,
+                )
+            });
+        }
     }
     g.finish();
 }

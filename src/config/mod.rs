@@ -302,12 +302,13 @@ mod tests {
         assert_eq!(liquid.surface_tension_n_per_m, 0.0728);
         assert_eq!(liquid.viscosity_pa_s, 1.002e-3);
         assert_eq!(liquid.event_window_s, 0.00625 / 100.0);
+        assert_eq!(liquid.event_fraction, DEFAULT_EVENT_FRACTION);
         // The run's name "quickstart" is no Table 6 formulation: nothing to compare with.
         assert_eq!(reference, None);
         assert!((s.materials[0].contact_angle_rad - 40f64.to_radians()).abs() < 1e-15);
         let s = Config::from_toml(
             &with_front(
-                r#"{ model = "network", preset = "ph101_eps15", surface_tension_n_per_m = 0.07, viscosity_pa_s = 7e-4, event_window_s = 1e-5 }"#,
+                r#"{ model = "network", preset = "ph101_eps15", surface_tension_n_per_m = 0.07, viscosity_pa_s = 7e-4, event_window_s = 1e-5, event_fraction = 0.3 }"#,
                 &material(30.0),
             ),
             "q",
@@ -316,6 +317,10 @@ mod tests {
         .validate()
         .unwrap();
         let sw = s.swelling().unwrap();
+        let FrontLaw::Network { liquid, .. } = sw.front else {
+            panic!("{:?}", sw.front)
+        };
+        assert_eq!((liquid.event_window_s, liquid.event_fraction), (1e-5, 0.3));
         assert_eq!(
             sw.front.power_law(),
             crate::physics::front::table6("ph101_eps15")
@@ -350,6 +355,16 @@ mod tests {
                 r#"{ model = "network", event_window_s = 1 }"#,
                 "",
                 "swelling.front.event_window_s",
+            ),
+            (
+                r#"{ model = "network", event_fraction = 1 }"#,
+                "",
+                "swelling.front.event_fraction",
+            ),
+            (
+                r#"{ preset = "ph101_eps22", event_fraction = 0.1 }"#,
+                "",
+                "swelling.front.event_fraction",
             ),
             (
                 r#"{ model = "network" }"#,

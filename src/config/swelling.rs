@@ -56,11 +56,20 @@ impl Config {
                         ),
                     ));
                 }
+                let fraction = f.event_fraction.unwrap_or(DEFAULT_EVENT_FRACTION);
+                if !(0.0..1.0).contains(&fraction) {
+                    return Err(Error::invalid(
+                        "swelling.front.event_fraction",
+                        fraction,
+                        "must be at least 0 (off) and less than 1",
+                    ));
+                }
                 FrontLaw::Network {
                     liquid: NetworkLiquid {
                         surface_tension_n_per_m: surface_tension,
                         viscosity_pa_s: viscosity,
                         event_window_s: window,
+                        event_fraction: fraction,
                     },
                     reference: self.power_law_front()?.ok(),
                 }
@@ -80,6 +89,7 @@ impl Config {
                 ("surface_tension_n_per_m", f.surface_tension_n_per_m),
                 ("viscosity_pa_s", f.viscosity_pa_s),
                 ("event_window_s", f.event_window_s),
+                ("event_fraction", f.event_fraction),
             ] {
                 if let Some(v) = given {
                     return Err(Error::invalid(

@@ -389,6 +389,11 @@ pub struct FrontSpec {
     /// next one fill together (`physics::imbibition`); unset: the update interval / 100.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub event_window_s: Option<f64>,
+    /// The network model's event fraction: a pass of the imbibition also lasts until this
+    /// fraction of the advancing menisci have filled (`physics::imbibition`); unset:
+    /// [`DEFAULT_EVENT_FRACTION`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub event_fraction: Option<f64>,
 }
 
 /// Disintegration after ejection (SPEC §9). Times are process times (the swelling clock,
@@ -643,7 +648,14 @@ pub struct NetworkLiquid {
     pub viscosity_pa_s: f64,
     /// Events closer than this (process s) are taken together.
     pub event_window_s: f64,
+    /// And at least this fraction of the advancing menisci fill in one pass (0: off).
+    #[serde(default)]
+    pub event_fraction: f64,
 }
+
+/// The network front's default event fraction (docs/validation.md, "The network front
+/// against Table 6": the study that chose it).
+pub const DEFAULT_EVENT_FRACTION: f64 = 0.0;
 
 /// Where the liquid is: a prescribed front, or the pore network's imbibition.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -676,10 +688,11 @@ impl FrontLaw {
             FrontLaw::Network { liquid, reference } => format!(
                 "front from the pore network's capillary imbibition (surface tension {} N/m, \
                  viscosity {} Pa·s, contact angles per material, events within {} s \
-                 together){}",
+                 and {}% of the menisci together){}",
                 liquid.surface_tension_n_per_m,
                 liquid.viscosity_pa_s,
                 liquid.event_window_s,
+                100.0 * liquid.event_fraction,
                 reference.map_or(String::new(), |f| format!(
                     ", compared with y = {}·t^{} mm",
                     f.a_mm, f.b

@@ -104,10 +104,19 @@ pub struct Imbibition {
     /// imbibition was made, [`Imbibition::with_state`]).
     pub full_at_s: Vec<f64>,
     /// Events closer than this (s) are taken together: each pass advances by at least it,
-    /// and every body that fills within the pass fills (its overflow, what the pass's
-    /// frozen pressures would have pushed in after it filled, never enters). 0: exact,
-    /// one event a pass.
+    /// and every body that fills within the pass fills; its overflow (what the pass's
+    /// frozen pressures would have pushed in after it filled) goes on into the filling
+    /// bodies beside it as far as they have room, the rest never enters. 0: exact, one
+    /// event a pass.
     pub batch_window_s: f64,
+    /// A pass also lasts until at least this fraction of the advancing menisci (filling
+    /// bodies with inflow) have filled, if that is longer than `batch_window_s`: the pass
+    /// follows the front's own pace where its events are sparser than the window. 0: off.
+    pub batch_fraction: f64,
+    /// Passes of [`Imbibition::advance`] and pressure solves (a pass solves again for each
+    /// round of held menisci), since the imbibition was made (diagnostics).
+    pub passes: u64,
+    pub solves: u64,
     /// Pressure solves the incomplete factor did not bring to [`RESIDUAL_CHECK`] and the
     /// diagonal preconditioner did again, and those that neither did (diagnostics).
     pub retried_solves: u64,
@@ -186,6 +195,9 @@ impl Imbibition {
             absorbed_m3: 0.0,
             unsupplied_m3: 0.0,
             batch_window_s: 0.0,
+            batch_fraction: 0.0,
+            passes: 0,
+            solves: 0,
             retried_solves: 0,
             unsolved: 0,
             full_at_s: vec![f64::NAN; n],
@@ -230,22 +242,34 @@ impl Imbibition {
             if remaining <= 0.0 {
                 break;
             }
+            self.passes += 1;
             let (flux, inflow, supplied) = self.fluxes(net, liquid, sink_m3_per_s);
-            // The next body to become full, and when.
+            // When each advancing meniscus would fill, and the next to.
+            let mut times = Vec::new();
             let mut next: Option<(usize, f64)> = None;
             for (j, &q) in flux.iter().enumerate() {
                 if self.state[j] != BodyState::Filling || q <= 0.0 {
                     continue;
                 }
                 let dt = ((1.0 - self.fill[j]) * net.volume_m3[j]).max(0.0) / q;
+                times.push(dt);
                 if next.is_none_or(|(_, t)| dt < t) {
                     next = Some((j, dt));
                 }
             }
-            // With a batch window, every body that fills within it fills in this pass.
+            // With a batch window or fraction, every body that fills within the pass
+            // fills in it.
             let dt = next.map_or(remaining, |(_, t)| {
-                t.max(self.batch_window_s).min(remaining)
+                let mut window = t.max(self.batch_window_s);
+                if self.batch_fraction > 0.0 {
+                    let k = (self.batch_fraction * times.len() as f64).ceil() as usize;
+                    let k = k.clamp(1, times.len());
+                    window = window.max(*times.select_nth_unstable_by(k - 1, f64::total_cmp).1);
+                }
+                window.min(remaining)
             });
+            // The bodies that fill in the pass, with what the frozen pressures would have
+            // pushed into each after it was full (its overflow).
             let mut filled = Vec::new();
             let mut overflow = 0.0;
             for (j, &q) in flux.iter().enumerate() {
@@ -255,16 +279,13 @@ impl Imbibition {
                 let room = ((1.0 - self.fill[j]) * net.volume_m3[j]).max(0.0);
                 let add = q * dt;
                 if add >= room || next.is_some_and(|(k, t)| k == j && t <= dt) {
-                    // Full: what the frozen pressures would have pushed in after it filled
-                    // never entered.
                     overflow += add - room;
                     self.fill[j] = 1.0;
-                    filled.push(j);
+                    filled.push((j, (add - room).max(0.0)));
                 } else {
                     self.fill[j] += add / net.volume_m3[j];
                 }
             }
-            self.entered_m3 += inflow * dt - overflow;
             let (mut sunk, mut cut_off) = (0.0, 0.0);
             for j in (0..flux.len()).filter(|&j| self.state[j] == BodyState::Full) {
                 let s = sink_m3_per_s.get(j).copied().unwrap_or(0.0);
@@ -278,11 +299,36 @@ impl Imbibition {
             self.unsupplied_m3 += cut_off * dt;
             self.time_s += dt;
             if filled.is_empty() {
+                self.entered_m3 += inflow * dt - overflow;
                 break;
             }
-            for j in filled {
+            for &(j, _) in &filled {
                 self.fill_body(j);
             }
+            // The overflow goes on through the full body into the menisci beyond it, split
+            // by the conductances of the throats to them (where the next solve's pressures
+            // would send it first), as far as they have room; the rest never entered.
+            let mut passed_on = 0.0;
+            for &(j, over) in &filled {
+                let on: Vec<(usize, f64)> = self.adjacency[j]
+                    .iter()
+                    .map(|&(k, g)| (k as usize, g))
+                    .filter(|&(k, _)| self.state[k] == BodyState::Filling)
+                    .collect();
+                let total: f64 = on.iter().map(|o| o.1).sum();
+                if over <= 0.0 || total <= 0.0 {
+                    continue;
+                }
+                for (k, g) in on {
+                    let room = ((1.0 - self.fill[k]) * net.volume_m3[k]).max(0.0);
+                    let take = (over * g / total).min(room);
+                    if take > 0.0 {
+                        self.fill[k] += take / net.volume_m3[k];
+                        passed_on += take;
+                    }
+                }
+            }
+            self.entered_m3 += inflow * dt - overflow + passed_on;
         }
         self.time_s = end;
     }
@@ -318,6 +364,7 @@ impl Imbibition {
         let n = self.state.len();
         let mut held = vec![false; n];
         loop {
+            self.solves += 1;
             let (flux, inflow, supplied) = self.solve_with(net, liquid, sink, &held);
             let draining: Vec<usize> = (0..n)
                 .filter(|&j| self.state[j] == BodyState::Filling && !held[j] && flux[j] < 0.0)
@@ -728,6 +775,59 @@ mod tests {
         assert!(a.abs_diff(b) <= 2, "{a} against {b} bodies full");
         let held = batched.held_m3(&net);
         assert!((batched.entered_m3 - held).abs() <= 1e-9 * held);
+    }
+
+    /// An event fraction lets a pass run until that fraction of the advancing menisci
+    /// have filled: on a lattice whose throats' conductances span a decade (64 menisci,
+    /// every one at its own pace) it takes a fraction of the exact passes, keeps the
+    /// balance exactly, and stays on the exact front.
+    #[test]
+    fn an_event_fraction_takes_fewer_passes_and_converges_on_the_exact_front() {
+        let liquid = water();
+        let (nx, nz, l, r) = (8, 40, 10e-6, 2e-6);
+        let mut net = lattice(nx, nz, l, r, None);
+        for (k, t) in net.throats.iter_mut().enumerate() {
+            t.2 *= 0.3 + 2.7 * ((k * 7919) % 101) as f64 / 100.0;
+        }
+        // Some bodies without void (closed units have none): an overflow must pass them by.
+        for v in net.volume_m3.iter_mut().step_by(37) {
+            *v = 0.0;
+        }
+        let sinks = vec![0.0; net.volume_m3.len()];
+        let run = |fraction: f64| {
+            let mut imb = Imbibition::new(&net);
+            imb.batch_fraction = fraction;
+            imb.advance(&net, &liquid, &sinks, 0.004);
+            let full = imb.state.iter().filter(|s| **s == BodyState::Full).count();
+            let held = imb.held_m3(&net);
+            assert!(
+                (imb.entered_m3 - held).abs() <= 1e-9 * held,
+                "balance at {fraction}"
+            );
+            assert!(imb.fill.iter().all(|f| f.is_finite()), "a fill not finite");
+            (full, imb.entered_m3, imb.passes)
+        };
+        let (full, entered, passes) = run(0.0);
+        assert!(full > 400 && full < nx * nx * nz, "{full} bodies full");
+        // Within 0.5% of the exact liquid and full bodies from a tenth of the menisci a pass
+        // down (measured 0.09–0.10%: the overflow is sent on to the menisci beside the full
+        // body, not where the next solve would take it; 0.75% at a fifth; dropped, as the
+        // window alone did before, 10% at a fifth), in a third of the passes or fewer.
+        for fraction in [0.1, 0.05] {
+            let (f, e, p) = run(fraction);
+            assert!(
+                (e / entered - 1.0).abs() < 5e-3,
+                "entered {e} against {entered} at {fraction}"
+            );
+            assert!(
+                f.abs_diff(full) * 200 < full,
+                "{f} full against {full} at {fraction}"
+            );
+            assert!(
+                p * 3 < passes,
+                "{p} passes at {fraction} against {passes} exact"
+            );
+        }
     }
 
     #[test]

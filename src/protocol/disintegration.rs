@@ -228,6 +228,9 @@ pub struct LiquidBalance {
     /// Pressure solves retried with the diagonal preconditioner, and left unsolved.
     pub retried_solves: u64,
     pub unsolved: u64,
+    /// Passes of the imbibition and pressure solves in all.
+    pub passes: u64,
+    pub solves: u64,
 }
 
 impl LiquidBalance {
@@ -243,6 +246,8 @@ impl LiquidBalance {
             filled_fraction,
             retried_solves: s.retried_solves,
             unsolved: s.unsolved,
+            passes: s.passes,
+            solves: s.solves,
         }
     }
 }

@@ -53,6 +53,11 @@ pub struct LiquidState {
     /// the residual check (`physics::imbibition`).
     pub retried_solves: u64,
     pub unsolved: u64,
+    /// Passes of the imbibition and pressure solves (`physics::imbibition`).
+    #[serde(default)]
+    pub passes: u64,
+    #[serde(default)]
+    pub solves: u64,
 }
 
 impl LiquidState {
@@ -73,8 +78,9 @@ pub struct NetworkFront {
     liquid: Liquid,
     /// cos θ of each material.
     cos_theta: Vec<f64>,
-    /// The imbibition's batch window (s).
+    /// The imbibition's batch window (s) and fraction.
     event_window_s: f64,
+    event_fraction: f64,
     /// The liquid after the last interval.
     pub carried: LiquidState,
     /// The network of the last rebuild, its flow network and its imbibition.
@@ -122,12 +128,19 @@ impl NetworkFront {
             },
             cos_theta: contact_angle_rad.iter().map(|a| a.cos()).collect(),
             event_window_s: liquid.event_window_s,
+            event_fraction: liquid.event_fraction,
             carried,
             network: PoreNetwork::default(),
             flow: FlowNetwork::default(),
             imbibition: None,
             centroids: Vec::new(),
         }
+    }
+
+    /// Sets the imbibition's event fraction (`physics::imbibition`) from the next rebuild
+    /// on.
+    pub fn set_event_fraction(&mut self, fraction: f64) {
+        self.event_fraction = fraction;
     }
 
     /// Step 1: the network of the particles as they are (`ids`: each particle's id at the
@@ -157,6 +170,7 @@ impl NetworkFront {
             .collect();
         let mut imbibition = inherit(&self.carried, &keys, &flow);
         imbibition.batch_window_s = self.event_window_s;
+        imbibition.batch_fraction = self.event_fraction;
         let held_before = self.carried.held_m3();
         let mut carried = carried_state(&self.carried, keys, &imbibition, &flow);
         // What the pores hold now that the imbibition did not bring in is the exchange
@@ -225,6 +239,8 @@ impl NetworkFront {
         let mut carried = carried_state(&self.carried, keys, imb, &self.flow);
         carried.stranded_m3 += stranded;
         self.carried = carried;
+        // The counters are carried: a second interval on the same network counts its own.
+        (imb.retried_solves, imb.unsolved, imb.passes, imb.solves) = (0, 0, 0, 0);
     }
 
     /// The front at an output: columns of side `column_m` over the cross-section, depths
@@ -323,6 +339,8 @@ fn carried_state(
         stranded_m3: old.stranded_m3,
         retried_solves: old.retried_solves + imb.retried_solves,
         unsolved: old.unsolved + imb.unsolved,
+        passes: old.passes + imb.passes,
+        solves: old.solves + imb.solves,
     }
 }
 
@@ -436,6 +454,7 @@ mod tests {
             surface_tension_n_per_m: 0.0728,
             viscosity_pa_s: 1.002e-3,
             event_window_s: 0.0,
+            event_fraction: 0.0,
         }
     }
 
@@ -527,5 +546,29 @@ mod tests {
         for (a, b) in after.liquid_m3.iter().zip(&before.liquid_m3) {
             assert!((a - b).abs() <= 1e-15 * b.abs().max(1e-30), "{a} {b}");
         }
+        assert_eq!((after.passes, after.solves), (before.passes, before.solves));
+    }
+
+    /// The imbibition's counters are carried once: two intervals on one network count the
+    /// passes of each, as one interval and a rebuild between would.
+    #[test]
+    fn the_counters_count_each_interval_once() {
+        let pos = fcc_lattice(2, 50e-6);
+        let radius = vec![0.8 * 50e-6; pos.len()];
+        let material = vec![0u32; pos.len()];
+        let dry = vec![0.0; pos.len()];
+        let mut twice = NetworkFront::new(water(), &[0.5]);
+        twice.rebuild(&pos, &radius, &material, &[]);
+        twice.advance(&dry, 5e-5);
+        let first = twice.carried.passes;
+        twice.advance(&dry, 5e-5);
+        let mut rebuilt = NetworkFront::new(water(), &[0.5]);
+        rebuilt.rebuild(&pos, &radius, &material, &[]);
+        rebuilt.advance(&dry, 5e-5);
+        rebuilt.rebuild(&pos, &radius, &material, &[]);
+        rebuilt.advance(&dry, 5e-5);
+        assert!(first > 0);
+        assert_eq!(twice.carried.passes, rebuilt.carried.passes);
+        assert_eq!(twice.carried.solves, rebuilt.carried.solves);
     }
 }
