@@ -687,12 +687,16 @@ impl FrontLaw {
             FrontLaw::PowerLaw(f) => format!("front y = {}·t^{} mm", f.a_mm, f.b),
             FrontLaw::Network { liquid, reference } => format!(
                 "front from the pore network's capillary imbibition (surface tension {} N/m, \
-                 viscosity {} Pa·s, contact angles per material, events within {} s \
-                 and {}% of the menisci together){}",
+                 viscosity {} Pa·s, contact angles per material, events within {} s{} \
+                 together){}",
                 liquid.surface_tension_n_per_m,
                 liquid.viscosity_pa_s,
                 liquid.event_window_s,
-                100.0 * liquid.event_fraction,
+                if liquid.event_fraction > 0.0 {
+                    format!(" or of {}% of the menisci", 100.0 * liquid.event_fraction)
+                } else {
+                    String::new()
+                },
                 reference.map_or(String::new(), |f| format!(
                     ", compared with y = {}·t^{} mm",
                     f.a_mm, f.b
