@@ -653,8 +653,8 @@ pub struct NetworkLiquid {
     pub event_fraction: f64,
 }
 
-/// The network front's default event fraction (docs/validation.md, "The network front
-/// against Table 6": the study that chose it).
+/// The network front's default event fraction: off, since 0.05 moved one tablet's filled
+/// fraction by 2.1% (docs/validation.md, "The overflow passed on, and the event fraction").
 pub const DEFAULT_EVENT_FRACTION: f64 = 0.0;
 
 /// Where the liquid is: a prescribed front, or the pore network's imbibition.
