@@ -310,16 +310,18 @@ impl Imbibition {
             // would send it first), as far as they have room; the rest never entered.
             let mut passed_on = 0.0;
             for &(j, over) in &filled {
-                let on: Vec<(usize, f64)> = self.adjacency[j]
-                    .iter()
-                    .map(|&(k, g)| (k as usize, g))
-                    .filter(|&(k, _)| self.state[k] == BodyState::Filling)
-                    .collect();
-                let total: f64 = on.iter().map(|o| o.1).sum();
+                let state = &self.state;
+                let on = || {
+                    self.adjacency[j]
+                        .iter()
+                        .map(|&(k, g)| (k as usize, g))
+                        .filter(|&(k, _)| state[k] == BodyState::Filling)
+                };
+                let total: f64 = on().map(|o| o.1).sum();
                 if over <= 0.0 || total <= 0.0 {
                     continue;
                 }
-                for (k, g) in on {
+                for (k, g) in on() {
                     let room = ((1.0 - self.fill[k]) * net.volume_m3[k]).max(0.0);
                     let take = (over * g / total).min(room);
                     if take > 0.0 {
@@ -782,7 +784,7 @@ mod tests {
     /// every one at its own pace) it takes a fraction of the exact passes, keeps the
     /// balance exactly, and stays on the exact front.
     #[test]
-    fn an_event_fraction_takes_fewer_passes_and_converges_on_the_exact_front() {
+    fn an_event_fraction_takes_fewer_passes_and_stays_on_the_exact_front() {
         let liquid = water();
         let (nx, nz, l, r) = (8, 40, 10e-6, 2e-6);
         let mut net = lattice(nx, nz, l, r, None);
